@@ -1,0 +1,360 @@
+"""Errors of a set of tolerances over the workspace: sensitivities, worst cases, rss.
+
+Pure computations on a problem and its :class:`~tolalloc.errormodel.ErrorModel`; each public
+function returns a result object with a ``to_dict`` giving the JSON of the contract in the
+file's units. Rendering is the CLI's business.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errormodel import Component, ErrorModel, error_model, motion_box, poses_to_points
+from .errors import ProblemError
+from .problem import Problem
+from .units import parse_quantity
+
+# ----------------------------------------------------------------------------- error measures
+
+
+def scalar_worst_case(jacobian_rows: NDArray, tolerances: NDArray) -> NDArray:
+    """``sum_j |J_rj| t_j`` for rows of shape (..., n). [output unit]"""
+    return np.abs(jacobian_rows) @ tolerances
+
+
+def component_values(
+    model: ErrorModel,
+    jacobian: NDArray,
+    tolerances: NDArray,
+    components: Sequence[Component],
+    method: str,
+    *,
+    exact: bool = True,
+) -> NDArray:
+    """Error of each component at each pose, shape (N, K).
+
+    Parameters
+    ----------
+    jacobian
+        Sensitivities, shape (N, n_rows, n_toleranced). [internal units]
+    tolerances
+        Tolerance of each toleranced parameter, shape (n_toleranced,). [mm, rad]
+    method
+        ``"worst-case"`` (largest error over the deviation box; for vectors the exact largest
+        length, or a cheap lower bound when ``exact`` is False) or ``"rss"``.
+    """
+    from .zonotope import zonotope_max_norm, zonotope_norm_lower
+
+    out = np.empty((jacobian.shape[0], len(components)))
+    for k, component in enumerate(components):
+        rows = jacobian[:, list(component.rows), :]
+        if method == "rss":
+            out[:, k] = np.sqrt(np.sum((rows * tolerances) ** 2, axis=(1, 2)))
+        elif not component.is_vector:
+            out[:, k] = scalar_worst_case(rows[:, 0, :], tolerances)
+        else:
+            generators = rows * tolerances
+            result = zonotope_max_norm(generators) if exact else zonotope_norm_lower(generators)
+            out[:, k] = result[0] if isinstance(result, tuple) else result.value
+    return out
+
+
+def contributions(
+    jacobian_at: NDArray, tolerances: NDArray, component: Component, method: str
+) -> NDArray:
+    """Each toleranced parameter's share of a component's error at one pose (sums to 1).
+
+    Worst case: ``|J_rj| t_j`` (for a vector, ``|w . J_j| t_j`` along the direction ``w`` of
+    the worst error); rss: the share of the variance ``(J_rj t_j)^2``.
+    """
+    from .zonotope import zonotope_max_norm
+
+    rows = jacobian_at[list(component.rows), :] * tolerances
+    if method == "rss":
+        parts = np.sum(rows**2, axis=0)
+    elif not component.is_vector:
+        parts = np.abs(rows[0])
+    else:
+        direction = zonotope_max_norm(rows).direction
+        parts = np.abs(direction @ rows)
+    total = parts.sum()
+    return parts / total if total > 0 else np.zeros_like(parts)
+
+
+# ----------------------------------------------------------------------------- sensitivity
+
+
+@dataclass
+class SensitivityResult:
+    """Exact first-order sensitivities at one pose, in the file's units."""
+
+    problem: Problem
+    at: dict[str, float]  #: Every parameter's value. [file units]
+    rows: list[str]  #: ``OUTPUT.ROW`` labels.
+    parameters: list[str]  #: Toleranced parameter names.
+    matrix: NDArray  #: d(row)/d(parameter), shape (rows, parameters). [file units]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "at": self.at,
+            "sensitivities": {
+                row: {name: float(v) for name, v in zip(self.parameters, values, strict=True)}
+                for row, values in zip(self.rows, self.matrix, strict=True)
+            },
+        }
+
+
+def parse_pose(problem: Problem, assignments: Mapping[str, Any]) -> NDArray:
+    """Full parameter vector with ``NAME = VALUE`` overrides (values in the file's units)."""
+    point = np.array([p.value for p in problem.parameters])
+    names = problem.parameter_names
+    for name, raw in assignments.items():
+        if name not in names:
+            import difflib
+
+            close = difflib.get_close_matches(name, list(names), n=1)
+            raise ProblemError(f"unknown parameter {name!r}", key=f"--at {name}", found=name,
+                               expected="a parameter of the problem",
+                               suggestion=close[0] if close else None)
+        parameter = problem.parameter(name)
+        value = parse_quantity(raw, key=f"--at {name}").to_internal(parameter.quantity,
+                                                                    problem.units)
+        point[names.index(name)] = value
+    return point
+
+
+def sensitivity(
+    problem: Problem, at: Mapping[str, Any] | None = None, model: ErrorModel | None = None
+) -> SensitivityResult:
+    """Exact sensitivities of every output row at a pose (default: every nominal value)."""
+    model = model or error_model(problem)
+    point = parse_pose(problem, at or {})
+    matrix = model.jacobian(point[None, :])[0] * model.unit_scale
+    return SensitivityResult(
+        problem=problem,
+        at={p.name: problem.to_file_units(float(v), p.quantity)
+            for p, v in zip(problem.parameters, point, strict=True)},
+        rows=[f"{r.output}.{r.name}" for r in model.rows],
+        parameters=list(model.toleranced_names),
+        matrix=matrix,
+    )
+
+
+# ----------------------------------------------------------------------------- analyze
+
+
+@dataclass
+class ComponentResult:
+    """Errors of one output component over the workspace (internal units)."""
+
+    component: Component
+    method: str
+    worst_case: float  #: Largest error over the workspace by ``method``. [mm or rad]
+    rss: float  #: Largest root-sum-square error over the workspace. [mm or rad]
+    at: NDArray  #: Pose (motion variables) attaining ``worst_case``. [mm, rad]
+    contributions: NDArray  #: Share of each toleranced parameter at ``at``.
+    limit: float | None = None  #: Requirement's limit. [mm or rad]
+    bound: float | None = None  #: Proven upper bound of ``worst_case``. [mm or rad]
+    requirement: int | None = None  #: Index in ``problem.requirements``.
+
+    @property
+    def ok(self) -> bool | None:
+        if self.limit is None:
+            return None
+        value = self.bound if self.bound is not None else self.worst_case
+        return bool(value <= self.limit * (1 + 1e-9))
+
+
+@dataclass
+class AnalysisResult:
+    """Result of :func:`analyze`."""
+
+    problem: Problem
+    tolerances: NDArray  #: Tolerance of each toleranced parameter. [mm, rad]
+    results: list[ComponentResult] = field(default_factory=list)
+    certified: bool = False  #: Every requirement's proven bound within its limit.
+
+    @property
+    def ok(self) -> bool:
+        return all(r.ok is not False for r in self.results)
+
+    def to_dict(self) -> dict[str, Any]:
+        problem = self.problem
+        names = [p.name for p in problem.toleranced_parameters]
+        quantities = [p.quantity for p in problem.toleranced_parameters]
+        return {
+            "problem": problem.name,
+            "tolerances": {
+                n: problem.to_file_units(float(t), q)
+                for n, t, q in zip(names, self.tolerances, quantities, strict=True)
+            },
+            "results": [result_dict(problem, r, names) for r in self.results],
+            "ok": self.ok,
+            "certified": self.certified,
+        }
+
+
+def pose_dict(problem: Problem, pose: NDArray) -> dict[str, float]:
+    """Motion-variable pose in the file's units."""
+    return {
+        p.name: problem.to_file_units(float(v), p.quantity)
+        for p, v in zip(problem.motion_parameters, pose, strict=True)
+    }
+
+
+def result_dict(problem: Problem, r: ComponentResult, names: Sequence[str]) -> dict[str, Any]:
+    quantity = r.component.quantity
+    convert = problem.units.from_internal
+    return {
+        "output": r.component.output,
+        "component": r.component.name,
+        "method": r.method,
+        "worst_case": convert(r.worst_case, quantity),
+        "rss": convert(r.rss, quantity),
+        "at": pose_dict(problem, r.at),
+        "bound": None if r.bound is None else convert(r.bound, quantity),
+        "limit": None if r.limit is None else convert(r.limit, quantity),
+        "ok": r.ok,
+        "contributions": {n: float(c) for n, c in zip(names, r.contributions, strict=True)},
+    }
+
+
+def baseline_tolerances(problem: Problem) -> NDArray:
+    """Baseline tolerance of every toleranced parameter. [mm, rad]"""
+    values = []
+    for spec in problem.tolerance_specs:
+        if spec.baseline is None:
+            raise ProblemError(
+                f"parameter {spec.parameter!r} has no baseline tolerance to analyse",
+                key=f"tolerances.{spec.class_name}.baseline" if spec.class_name else
+                f"parameters.{spec.parameter}.tolerance",
+                expected="a baseline (an option's name or a tolerance value)",
+            )
+        values.append(spec.baseline)
+    return np.array(values, dtype=float)
+
+
+@dataclass
+class WorkspaceMaxima:
+    """Largest value of each (component, method) over the workspace."""
+
+    values: NDArray  # (K,)
+    poses: NDArray  # (K, n_motion)
+
+
+def workspace_maxima(
+    problem: Problem,
+    model: ErrorModel,
+    tolerances: NDArray,
+    targets: Sequence[tuple[Component, str]],
+) -> WorkspaceMaxima:
+    """Maximise each (component, method) over the continuous workspace box.
+
+    Grid sampling (``[workspace] grid``) ranks the poses (with a cheap lower bound for the vector
+    components), then a batched local search refines the best ones, so that a maximum between
+    grid points is found.
+    """
+    from .workspace import maximise_on_box
+
+    lower, upper = motion_box(problem)
+    groups: dict[str, list[int]] = {}
+    for k, (_, method) in enumerate(targets):
+        groups.setdefault(method, []).append(k)
+
+    def evaluate(poses: NDArray, exact: bool) -> NDArray:
+        jacobian = model.jacobian(poses_to_points(problem, poses))
+        out = np.empty((poses.shape[0], len(targets)))
+        for method, indices in groups.items():
+            out[:, indices] = component_values(
+                model, jacobian, tolerances, [targets[k][0] for k in indices], method, exact=exact
+            )
+        return out
+
+    if len(lower) == 0:
+        values = evaluate(np.zeros((1, 0)), True)[0]
+        return WorkspaceMaxima(values, np.zeros((len(targets), 0)))
+    found = maximise_on_box(
+        lambda q: evaluate(q, True),
+        lower,
+        upper,
+        grid=problem.workspace.grid,
+        starts=problem.workspace.starts,
+        screen=lambda q: evaluate(q, False),
+    )
+    return WorkspaceMaxima(np.asarray(found.values), np.asarray(found.points))
+
+
+def analysis_targets(problem: Problem, model: ErrorModel) -> list[tuple[Component, str, int | None]]:
+    """(component, method, requirement index) of every result line of ``analyze``.
+
+    Every component of every output appears once (worst case, unless its only requirement is
+    rss); each further requirement of the same component adds a line.
+    """
+    lines: list[tuple[Component, str, int | None]] = []
+    for component in model.components:
+        indices = [i for i, r in enumerate(problem.requirements)
+                   if r.output == component.output and r.component == component.name]
+        if not indices:
+            lines.append((component, "worst-case", None))
+        for index in indices:
+            lines.append((component, problem.requirements[index].method, index))
+    return lines
+
+
+def analyze(
+    problem: Problem,
+    tolerances: NDArray | None = None,
+    *,
+    model: ErrorModel | None = None,
+    certify: bool = True,
+) -> AnalysisResult:
+    """Worst-case and rss errors of ``tolerances`` (default: the baseline) over the workspace.
+
+    Parameters
+    ----------
+    tolerances
+        Tolerance of each toleranced parameter in ``problem.toleranced_parameters`` order.
+        [mm, rad]
+    certify
+        Also prove an upper bound of every requirement's worst case over the continuous
+        workspace (``bound``; see :mod:`tolalloc.certification`).
+    """
+    model = model or error_model(problem)
+    tolerances = baseline_tolerances(problem) if tolerances is None else np.asarray(tolerances)
+    lines = analysis_targets(problem, model)
+    unique = list(dict.fromkeys((c, "worst-case") for c, _, _ in lines))
+    unique += list(dict.fromkeys((c, "rss") for c, _, _ in lines))
+    maxima = workspace_maxima(problem, model, tolerances, unique)
+    index = {target: k for k, target in enumerate(unique)}
+    jacobians = model.jacobian(poses_to_points(problem, maxima.poses)) if len(unique) else None
+    results: list[ComponentResult] = []
+    for component, method, requirement in lines:
+        k = index[(component, method)]
+        assert jacobians is not None
+        results.append(
+            ComponentResult(
+                component=component,
+                method=method,
+                worst_case=float(maxima.values[k]),
+                rss=float(maxima.values[index[(component, "rss")]]),
+                at=maxima.poses[k],
+                contributions=contributions(jacobians[k], tolerances, component, method),
+                limit=None if requirement is None else problem.requirements[requirement].limit,
+                requirement=requirement,
+            )
+        )
+    result = AnalysisResult(problem=problem, tolerances=tolerances, results=results)
+    if certify:
+        from .certification import certify_results
+
+        certify_results(problem, model, tolerances, result.results)
+        result.certified = all(
+            r.bound is not None and r.limit is not None and r.bound <= r.limit
+            for r in result.results if r.requirement is not None
+        )
+    return result

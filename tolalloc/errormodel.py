@@ -1,0 +1,300 @@
+"""The exact first-order error model, by CasADi automatic differentiation.
+
+The chains become CasADi SX expressions once per problem; every output's error rows (a point's
+x, y, z; a frame's small rotation; a line's change of direction; a twist; a distance) are
+differentiated exactly with respect to the toleranced parameters. The resulting function of the
+full parameter vector is mapped over many poses at once, so no Python loop runs over poses.
+
+Internal units: lengths in mm, angles in rad; the Jacobian is in internal output units per
+internal parameter unit (see :meth:`ErrorModel.unit_scale` for the file's units).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from functools import cached_property
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .chain import Transform, elementary_matrix
+from .problem import VECTOR_COMPONENTS, Problem, QuantityKind
+
+#: Names of each output kind's error rows.
+ROW_NAMES: dict[str, tuple[str, ...]] = {
+    "point": ("x", "y", "z"),
+    "frame": ("rx", "ry", "rz"),
+    "line": ("angle_x", "angle_y", "angle_z"),
+    "twist": ("dx", "dy", "dz", "rx", "ry", "rz"),
+    "distance": ("d",),
+}
+CHUNK = 8192  #: Poses per mapped call: large enough to amortise the call, small for memory.
+
+
+@dataclass(frozen=True)
+class Row:
+    """One scalar error row of an output."""
+
+    output: str
+    name: str
+    quantity: QuantityKind
+
+
+@dataclass(frozen=True)
+class Component:
+    """An output component: a single row, or a 3-row vector whose length is the error."""
+
+    output: str
+    name: str
+    rows: tuple[int, ...]
+    quantity: QuantityKind
+
+    @property
+    def is_vector(self) -> bool:
+        return len(self.rows) > 1
+
+    @property
+    def label(self) -> str:
+        return f"{self.output}.{self.name}"
+
+
+def _row_quantity(kind: str, row: str) -> QuantityKind:
+    if kind in ("point", "distance"):
+        return "length"
+    if kind == "twist":
+        return "length" if row.startswith("d") else "angle"
+    return "angle"
+
+
+def kinematics_key(problem: Problem) -> tuple[Any, ...]:
+    """What the CasADi functions depend on: chains, outputs and which parameters vary.
+
+    Problems with the same key (e.g. study cases that change limits, sizes or nominal values)
+    share one :class:`ErrorModel`.
+    """
+    chains = tuple(
+        (name, tuple((t.kind, t.argument) for t in transforms))
+        for name, transforms in sorted(problem.chains.items())
+    )
+    parameters = tuple((p.name, p.quantity, p.tolerance is not None) for p in problem.parameters)
+    outputs = tuple((o.name, o.kind, o.chains) for o in problem.outputs)
+    return (chains, parameters, outputs, problem.units)
+
+
+class ErrorModel:
+    """Exact sensitivities of every output row to every toleranced parameter.
+
+    Parameters
+    ----------
+    problem
+        The validated problem. Only its kinematics are used; the nominal values enter through
+        the pose vectors, so one model serves every problem with the same :func:`kinematics_key`.
+    """
+
+    def __init__(self, problem: Problem) -> None:
+        import casadi as ca
+
+        self.key = kinematics_key(problem)
+        self.parameter_names: tuple[str, ...] = problem.parameter_names
+        self.parameter_quantities: tuple[QuantityKind, ...] = tuple(
+            p.quantity for p in problem.parameters
+        )
+        self.toleranced: tuple[int, ...] = tuple(
+            i for i, p in enumerate(problem.parameters) if p.tolerance is not None
+        )
+        self.motion: tuple[int, ...] = tuple(
+            i for i, p in enumerate(problem.parameters) if p.is_motion
+        )
+        self.units = problem.units
+        n = len(self.parameter_names)
+        x = ca.SX.sym("x", n)
+        symbols = {name: x[i] for i, name in enumerate(self.parameter_names)}
+        self._x = x
+        toleranced = ca.vertcat(*[x[i] for i in self.toleranced]) if self.toleranced else None
+
+        def argument(transform: Transform) -> Any:
+            value = transform.argument.constant(transform.quantity, problem.units)
+            for name, coefficient in transform.argument.coefficients:
+                value = value + coefficient * symbols[name]
+            return value
+
+        cache: dict[str, Any] = {}
+
+        def transform_of(chain: str) -> Any:
+            if chain not in cache:
+                matrix = ca.SX.eye(4)
+                for transform in problem.chains[chain]:
+                    elementary = elementary_matrix(transform.kind, argument(transform), ca)
+                    matrix = ca.mtimes(matrix, ca.vertcat(*[ca.horzcat(*r) for r in elementary]))
+                cache[chain] = matrix
+            return cache[chain]
+
+        rows: list[Row] = []
+        components: list[Component] = []
+        blocks: list[Any] = []
+        for output in problem.outputs:
+            start = len(rows)
+            names = ROW_NAMES[output.kind]
+            rows.extend(Row(output.name, r, _row_quantity(output.kind, r)) for r in names)
+            if toleranced is not None:
+                blocks.append(self._output_rows(ca, output.kind, output.chains, transform_of,
+                                                toleranced))
+            for component in output.components:
+                if (output.kind, component) in VECTOR_COMPONENTS:
+                    index: tuple[int, ...] = (start, start + 1, start + 2)
+                else:
+                    index = (start + names.index(component),)
+                components.append(
+                    Component(output.name, component, index, rows[index[0]].quantity)
+                )
+        self.rows: tuple[Row, ...] = tuple(rows)
+        self.components: tuple[Component, ...] = tuple(components)
+        jacobian = ca.vertcat(*blocks) if blocks else ca.SX(len(rows), 0)
+        #: CasADi SX function x (n,) -> vec(J) (rows * toleranced, column-major).
+        self.jacobian_function = ca.Function("jacobian", [x], [ca.vec(jacobian)])
+        ends = [ca.vec(transform_of(c)) for c in sorted({c for o in problem.outputs
+                                                          for c in o.chains})]
+        self.chain_names: tuple[str, ...] = tuple(sorted({c for o in problem.outputs
+                                                          for c in o.chains}))
+        #: CasADi SX function x (n,) -> stacked vec(T) of every output chain's end (16 each).
+        self.kinematics_function = ca.Function("kinematics", [x], [ca.vertcat(*ends)])
+        self._mapped: dict[tuple[str, int], Any] = {}
+
+    @staticmethod
+    def _output_rows(ca: Any, kind: str, chains: Sequence[str], transform_of: Any,
+                     toleranced: Any) -> Any:
+        if kind in ("point", "line", "distance"):
+            first = transform_of(chains[0])[0:3, 3]
+            if kind == "point":
+                return ca.jacobian(first, toleranced)
+            difference = transform_of(chains[1])[0:3, 3] - first
+            length = ca.norm_2(difference)
+            if kind == "line":
+                return ca.jacobian(difference / length, toleranced)
+            return ca.jacobian(length, toleranced)
+        transform = transform_of(chains[0])
+        rotation, position = transform[0:3, 0:3], transform[0:3, 3]
+        d_rotation = ca.jacobian(ca.vec(rotation), toleranced)  # 9 x n, column-major vec(R)
+        d_position = ca.jacobian(position, toleranced)
+        columns = []
+        for j in range(toleranced.numel()):
+            # dR/da_j R^T is skew-symmetric: its axial vector is the small rotation.
+            skew = ca.mtimes(ca.reshape(d_rotation[:, j], 3, 3), rotation.T)
+            rotation_error = 0.5 * ca.vertcat(skew[2, 1] - skew[1, 2], skew[0, 2] - skew[2, 0],
+                                              skew[1, 0] - skew[0, 1])
+            if kind == "frame":
+                columns.append(rotation_error)
+            else:
+                # Translation part of (dT/da_j) T^-1: dp_j - (dR_j R^T) p.
+                columns.append(ca.vertcat(d_position[:, j] - ca.mtimes(skew, position),
+                                          rotation_error))
+        return ca.horzcat(*columns)
+
+    # ------------------------------------------------------------------ evaluation
+
+    @property
+    def n_rows(self) -> int:
+        return len(self.rows)
+
+    @property
+    def n_toleranced(self) -> int:
+        return len(self.toleranced)
+
+    def _map(self, which: str, size: int) -> Any:
+        key = (which, size)
+        if key not in self._mapped:
+            function = self.jacobian_function if which == "jacobian" else self.kinematics_function
+            self._mapped[key] = function.map(size)
+        return self._mapped[key]
+
+    def _evaluate(self, which: str, points: NDArray[np.float64], width: int) -> NDArray:
+        points = np.atleast_2d(np.asarray(points, dtype=float))
+        count = points.shape[0]
+        out = np.empty((count, width))
+        if count == 0:
+            return out
+        size = min(CHUNK, count)
+        mapped = self._map(which, size)
+        for start in range(0, count, size):
+            block = points[start : start + size]
+            filled = block.shape[0]
+            if filled < size:  # pad the last chunk to the mapped size
+                block = np.vstack([block, np.repeat(block[-1:], size - filled, axis=0)])
+            out[start : start + filled] = np.asarray(mapped(block.T)).T[:filled]
+        return out
+
+    def jacobian(self, points: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Exact sensitivities at many parameter vectors.
+
+        Parameters
+        ----------
+        points
+            Full parameter vectors, shape (N, n_parameters). [mm, rad]
+
+        Returns
+        -------
+        ndarray, shape (N, n_rows, n_toleranced)
+            d(row)/d(toleranced parameter). [internal output unit per internal parameter unit]
+        """
+        flat = self._evaluate("jacobian", points, self.n_rows * self.n_toleranced)
+        return flat.reshape(-1, self.n_toleranced, self.n_rows).transpose(0, 2, 1)
+
+    def chain_ends(self, points: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Homogeneous transforms of every output chain's end, shape (N, n_chains, 4, 4)."""
+        flat = self._evaluate("kinematics", points, 16 * len(self.chain_names))
+        return flat.reshape(-1, len(self.chain_names), 4, 4).transpose(0, 1, 3, 2)
+
+    @cached_property
+    def unit_scale(self) -> NDArray[np.float64]:
+        """Factor turning the internal Jacobian into file units, shape (n_rows, n_toleranced).
+
+        ``J_file = J_internal * unit_scale`` (output unit per parameter unit of the file).
+        """
+        row = np.array([self.units.factor(r.quantity) for r in self.rows])
+        column = np.array([self.units.factor(self.parameter_quantities[i])
+                           for i in self.toleranced])
+        return column[None, :] / row[:, None]
+
+    @property
+    def toleranced_names(self) -> tuple[str, ...]:
+        return tuple(self.parameter_names[i] for i in self.toleranced)
+
+    @property
+    def motion_names(self) -> tuple[str, ...]:
+        return tuple(self.parameter_names[i] for i in self.motion)
+
+
+def nominal_vector(problem: Problem) -> NDArray[np.float64]:
+    """Every parameter at its nominal value. [mm, rad]"""
+    return np.array([p.value for p in problem.parameters])
+
+
+def motion_box(problem: Problem) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Lower and upper corners of the workspace box of the motion variables. [mm, rad]"""
+    ranges = [p.range for p in problem.motion_parameters]
+    lower = np.array([r[0] for r in ranges if r is not None])
+    upper = np.array([r[1] for r in ranges if r is not None])
+    return lower, upper
+
+
+def poses_to_points(problem: Problem, poses: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Full parameter vectors for motion-variable poses, shape (N, n_motion) -> (N, n)."""
+    poses = np.asarray(poses, dtype=float).reshape(-1, len(problem.motion_parameters))
+    points = np.repeat(nominal_vector(problem)[None, :], poses.shape[0], axis=0)
+    motion = [i for i, p in enumerate(problem.parameters) if p.is_motion]
+    points[:, motion] = poses
+    return points
+
+
+_MODELS: dict[tuple[Any, ...], ErrorModel] = {}
+
+
+def error_model(problem: Problem) -> ErrorModel:
+    """The (cached) error model of a problem; problems with the same kinematics share one."""
+    key = kinematics_key(problem)
+    model = _MODELS.get(key)
+    if model is None:
+        model = _MODELS[key] = ErrorModel(problem)
+    return model

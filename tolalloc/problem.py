@@ -1,0 +1,962 @@
+"""Problem files: reading TOML and validating it into a :class:`Problem`.
+
+This is the only module that reads TOML. :func:`read_toml` does the I/O; :func:`parse_problem`
+validates already-parsed data (so tests can use inline TOML strings) and resolves every value
+to tolalloc's internal units (mm, rad). Every mistake raises :class:`ProblemError` naming the
+key path, what was found, what is expected and, for a misspelling, the nearest valid name.
+"""
+
+from __future__ import annotations
+
+import copy
+import difflib
+import math
+import tomllib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any, Literal
+
+from . import catalogues
+from .chain import COMPOUND, ChainTerm, Transform, expand_chains, parse_chain_terms
+from .costs import CostModel, cost_model_from_mapping
+from .errors import CatalogueError, ProblemError
+from .tolerances import Option, Process, ToleranceSpec
+from .units import Quantity, Units, parse_quantity
+
+QuantityKind = Literal["length", "angle"]
+
+#: Output kinds, the number of chains they take, and their components.
+OUTPUT_KINDS: dict[str, tuple[int, tuple[str, ...]]] = {
+    "point": (1, ("x", "y", "z", "norm")),
+    "frame": (1, ("rx", "ry", "rz", "angle")),
+    "line": (2, ("angle",)),
+    "twist": (1, ("dx", "dy", "dz", "rx", "ry", "rz")),
+    "distance": (2, ("d",)),
+}
+VECTOR_COMPONENTS = {("point", "norm"), ("frame", "angle"), ("line", "angle")}
+METHODS = ("worst-case", "rss")
+TOLERANCE_KINDS = ("iso286", "iso492", "options", "continuous", "processes")
+BUILTIN_PROBLEM = "femoral_neck.toml"
+
+
+def component_quantity(output_kind: str, component: str) -> QuantityKind:
+    """Whether a component of an output is a length or an angle."""
+    if output_kind in ("point", "distance"):
+        return "length"
+    if output_kind == "twist":
+        return "length" if component.startswith("d") else "angle"
+    return "angle"
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """A symbol of the chains: nominal value, motion range and tolerance."""
+
+    name: str
+    value: float  #: Nominal value. [mm or rad]
+    quantity: QuantityKind
+    range: tuple[float, float] | None = None  #: Motion range; None for a fixed parameter.
+    tolerance: ToleranceSpec | None = None  #: None for an exact parameter.
+
+    @property
+    def is_motion(self) -> bool:
+        return self.range is not None
+
+
+@dataclass(frozen=True)
+class Output:
+    name: str
+    kind: str
+    chains: tuple[str, ...]
+
+    @property
+    def components(self) -> tuple[str, ...]:
+        return OUTPUT_KINDS[self.kind][1]
+
+
+@dataclass(frozen=True)
+class Requirement:
+    """One limited component; a file requirement without ``component`` gives several."""
+
+    output: str
+    component: str
+    limit: float  #: Largest permitted error. [mm or rad]
+    method: Literal["worst-case", "rss"]
+    quantity: QuantityKind
+    key: str  #: Key path in the file (``requirements[2]``).
+
+
+@dataclass(frozen=True)
+class Workspace:
+    grid: int = 9  #: Samples per motion variable in the first pass.
+    starts: int = 6  #: Best samples refined locally, per component.
+
+
+@dataclass(frozen=True)
+class Problem:
+    """A validated problem; every value in internal units (mm, rad)."""
+
+    name: str
+    reference: str | None
+    units: Units
+    parameters: tuple[Parameter, ...]
+    chains: Mapping[str, tuple[Transform, ...]]
+    outputs: tuple[Output, ...]
+    requirements: tuple[Requirement, ...]
+    workspace: Workspace
+    source: str = "<string>"
+    data: Mapping[str, Any] = field(default_factory=dict, repr=False, compare=False)
+
+    def parameter(self, name: str) -> Parameter:
+        for parameter in self.parameters:
+            if parameter.name == name:
+                return parameter
+        raise KeyError(name)
+
+    @property
+    def parameter_names(self) -> tuple[str, ...]:
+        return tuple(p.name for p in self.parameters)
+
+    @property
+    def motion_parameters(self) -> tuple[Parameter, ...]:
+        return tuple(p for p in self.parameters if p.is_motion)
+
+    @property
+    def toleranced_parameters(self) -> tuple[Parameter, ...]:
+        return tuple(p for p in self.parameters if p.tolerance is not None)
+
+    @property
+    def tolerance_specs(self) -> tuple[ToleranceSpec, ...]:
+        return tuple(p.tolerance for p in self.parameters if p.tolerance is not None)
+
+    def output(self, name: str) -> Output:
+        for output in self.outputs:
+            if output.name == name:
+                return output
+        raise KeyError(name)
+
+    def to_file_units(self, value: float, quantity: QuantityKind) -> float:
+        return self.units.from_internal(value, quantity)
+
+
+# --------------------------------------------------------------------------- reading
+
+
+def read_toml(path: str | Path) -> dict[str, Any]:
+    """Read a TOML file; a missing file or a syntax error is a :class:`ProblemError`."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ProblemError("no such file", file=str(path)) from None
+    except (OSError, UnicodeDecodeError) as error:
+        raise ProblemError(f"cannot read the file ({error})", file=str(path)) from None
+    return parse_toml_text(text, file=str(path))
+
+
+def parse_toml_text(text: str, *, file: str = "<string>") -> dict[str, Any]:
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as error:
+        raise ProblemError(f"TOML syntax error: {error}", file=file) from None
+
+
+def builtin_problem_path() -> Path:
+    """Path of the femoral-neck problem shipped inside the package."""
+    return Path(str(resources.files("tolalloc") / "data" / BUILTIN_PROBLEM))
+
+
+def load_problem(path: str | Path | None = None) -> Problem:
+    """Read and validate a problem file (the built-in femoral-neck problem when None)."""
+    path = builtin_problem_path() if path is None else Path(path)
+    data = read_toml(path)
+    return parse_problem(data, source=str(path))
+
+
+def loads_problem(text: str, *, source: str = "<string>") -> Problem:
+    """Validate a problem given as TOML text."""
+    return parse_problem(parse_toml_text(text, file=source), source=source)
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def _unknown_keys(table: Mapping[str, Any], allowed: Sequence[str], key: str) -> None:
+    for name in table:
+        if name not in allowed:
+            close = difflib.get_close_matches(str(name), list(allowed), n=1)
+            raise ProblemError(
+                "unknown key",
+                key=f"{key}.{name}" if key else str(name),
+                found=name,
+                expected="one of " + ", ".join(allowed),
+                suggestion=close[0] if close else None,
+            )
+
+
+def _table(value: Any, key: str, *, what: str = "a table") -> Mapping[str, Any]:
+    if not isinstance(value, Mapping):
+        raise ProblemError(f"must be {what}", key=key, found=value, expected=what)
+    return value
+
+
+def _string(value: Any, key: str) -> str:
+    if not isinstance(value, str):
+        raise ProblemError("must be a string", key=key, found=value, expected="a string")
+    return value
+
+
+def _number(value: Any, key: str, *, positive: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ProblemError("must be a finite number", key=key, found=value, expected="a number")
+    if positive and value <= 0:
+        raise ProblemError("must be positive", key=key, found=value, expected="a number > 0")
+    return float(value)
+
+
+def _suggest(name: str, names: Sequence[str]) -> str | None:
+    close = difflib.get_close_matches(name, list(names), n=1)
+    return close[0] if close else None
+
+
+def _quantity(raw: Any, key: str) -> Quantity:
+    return parse_quantity(raw, key=key)
+
+
+def _internal(raw: Any, kind: QuantityKind, units: Units, key: str) -> float:
+    return parse_quantity(raw, key=key).to_internal(kind, units)
+
+
+def _length_mm(raw: Any, units: Units, key: str, *, positive: bool = True) -> float:
+    value = _internal(raw, "length", units, key)
+    if positive and value <= 0:
+        raise ProblemError("must be positive", key=key, found=raw, expected="a size > 0")
+    return value
+
+
+# --------------------------------------------------------------------------- parsing
+
+TOP_KEYS = ("problem", "units", "parameters", "tolerances", "chains", "outputs", "requirements",
+            "workspace")
+PARAMETER_KEYS = ("value", "range", "size", "tolerance", "span", "weight")
+
+
+def parse_problem(data: Mapping[str, Any], *, source: str = "<string>") -> Problem:
+    """Validate parsed TOML data into a :class:`Problem` (errors carry ``source``)."""
+    try:
+        return _parse_problem(data, source)
+    except ProblemError as error:
+        raise error.located(file=source) from None
+
+
+def _parse_problem(data: Mapping[str, Any], source: str) -> Problem:
+    _unknown_keys(data, TOP_KEYS, "")
+    header = _table(data.get("problem", {}), "problem")
+    _unknown_keys(header, ("name", "reference", "description"), "problem")
+    name = _string(header.get("name", Path(source).stem), "problem.name")
+    reference = header.get("reference")
+    if reference is not None:
+        reference = _string(reference, "problem.reference")
+    units = Units.from_mapping(_table(data.get("units", {}), "units"), key="units")
+
+    raw_parameters = _table(data.get("parameters"), "parameters") if "parameters" in data else None
+    if not raw_parameters:
+        raise ProblemError("the problem has no parameters", key="parameters",
+                           expected="a [parameters] table with the chains' symbols")
+    raw_chains = _table(data.get("chains"), "chains") if "chains" in data else None
+    if not raw_chains:
+        raise ProblemError("the problem has no chains", key="chains",
+                           expected='a [chains] table such as E = "tz(la) ty(lb)"')
+
+    # Chains first: they decide which parameters are lengths and which angles.
+    terms: dict[str, list[ChainTerm]] = {}
+    for chain_name, text in raw_chains.items():
+        key = f"chains.{chain_name}"
+        if isinstance(text, list):
+            if not all(isinstance(t, str) for t in text):
+                raise ProblemError("must be a string or an array of strings", key=key, found=text)
+            text = " ".join(text)
+        text = _string(text, key)
+        if chain_name in raw_parameters:
+            raise ProblemError("a chain and a parameter share this name", key=key,
+                               found=chain_name, expected="distinct names")
+        if chain_name in COMPOUND or chain_name in ("tx", "ty", "tz", "rx", "ry", "rz"):
+            raise ProblemError("a chain may not be named like a transform", key=key,
+                               found=chain_name)
+        terms[chain_name] = parse_chain_terms(text, key=key)
+    chains = expand_chains(terms)
+
+    quantities: dict[str, QuantityKind] = {}
+    first_use: dict[str, str] = {}
+    for chain_name, transforms in chains.items():
+        for transform in transforms:
+            for symbol in transform.argument.names:
+                if symbol not in raw_parameters:
+                    raise ProblemError(
+                        f"unknown parameter {symbol!r}",
+                        key=transform.key,
+                        found=symbol,
+                        expected="a name defined in [parameters]",
+                        suggestion=_suggest(symbol, list(raw_parameters)),
+                    )
+                previous = quantities.get(symbol)
+                if previous is not None and previous != transform.quantity:
+                    raise ProblemError(
+                        f"parameter {symbol!r} is used as a {previous} (in "
+                        f"{first_use[symbol]}) and as an {transform.quantity} "
+                        f"({transform.kind} in {transform.key})"
+                        if transform.quantity == "angle"
+                        else f"parameter {symbol!r} is used as an {previous} (in "
+                        f"{first_use[symbol]}) and as a {transform.quantity} "
+                        f"({transform.kind} in {transform.key})",
+                        key=f"parameters.{symbol}",
+                        expected="each parameter used either as a length or as an angle",
+                    )
+                quantities[symbol] = transform.quantity
+                first_use.setdefault(symbol, transform.key)
+        del chain_name
+
+    raw_tolerances = _table(data.get("tolerances", {}), "tolerances")
+    parameters: list[Parameter] = []
+    for parameter_name, raw in raw_parameters.items():
+        key = f"parameters.{parameter_name}"
+        if parameter_name not in quantities:
+            raise ProblemError(
+                f"parameter {parameter_name!r} is not used by any chain",
+                key=key,
+                expected="every parameter used in [chains] (remove it, or use it)",
+            )
+        parameters.append(
+            _parse_parameter(parameter_name, raw, quantities[parameter_name], raw_tolerances,
+                             units, key)
+        )
+    used_classes = {
+        p.tolerance.class_name for p in parameters if p.tolerance and p.tolerance.class_name
+    }
+    for class_name in raw_tolerances:
+        if class_name not in used_classes:
+            # An unused class is most likely a misspelt reference; still validate its shape.
+            _table(raw_tolerances[class_name], f"tolerances.{class_name}")
+
+    outputs = _parse_outputs(data, chains)
+    requirements = _parse_requirements(data, outputs, units)
+    workspace = _parse_workspace(data)
+    return Problem(
+        name=name,
+        reference=reference,
+        units=units,
+        parameters=tuple(parameters),
+        chains=chains,
+        outputs=outputs,
+        requirements=requirements,
+        workspace=workspace,
+        source=source,
+        data=copy.deepcopy(dict(data)),
+    )
+
+
+def _parse_parameter(
+    name: str,
+    raw: Any,
+    quantity: QuantityKind,
+    raw_tolerances: Mapping[str, Any],
+    units: Units,
+    key: str,
+) -> Parameter:
+    if not isinstance(raw, Mapping):
+        # A bare value is a shorthand for { value = ... }.
+        raw = {"value": raw}
+    _unknown_keys(raw, PARAMETER_KEYS, key)
+    if "value" not in raw:
+        raise ProblemError("a parameter needs a value", key=f"{key}.value",
+                           expected="a nominal value such as value = 100")
+    value = _internal(raw["value"], quantity, units, f"{key}.value")
+    motion_range: tuple[float, float] | None = None
+    if "range" in raw:
+        bounds = raw["range"]
+        if not isinstance(bounds, list) or len(bounds) != 2:
+            raise ProblemError("must be [min, max]", key=f"{key}.range", found=bounds,
+                               expected="an array of two values [min, max]")
+        low = _internal(bounds[0], quantity, units, f"{key}.range[0]")
+        high = _internal(bounds[1], quantity, units, f"{key}.range[1]")
+        if not low < high:
+            raise ProblemError("the range's min must be below its max", key=f"{key}.range",
+                               found=bounds, expected="[min, max] with min < max")
+        motion_range = (low, high)
+    weight = _number(raw.get("weight", 1.0), f"{key}.weight")
+    if weight < 0:
+        raise ProblemError("must not be negative", key=f"{key}.weight", found=raw["weight"],
+                           expected="a weight >= 0")
+    size = None
+    if "size" in raw:
+        size = _length_mm(raw["size"], units, f"{key}.size")
+    span = None
+    if "span" in raw:
+        span = _length_mm(raw["span"], units, f"{key}.span")
+
+    tolerance: ToleranceSpec | None = None
+    if "tolerance" in raw:
+        reference = raw["tolerance"]
+        tkey = f"{key}.tolerance"
+        class_name: str | None = None
+        if isinstance(reference, str):
+            try:
+                fixed = parse_quantity(reference, key=tkey)
+            except ProblemError:
+                class_name = reference
+        else:
+            fixed = parse_quantity(reference, key=tkey)
+        if class_name is None:
+            tolerance_value = fixed.to_internal(quantity, units)
+            if tolerance_value < 0:
+                raise ProblemError("a tolerance must not be negative", key=tkey,
+                                   found=reference, expected="a tolerance >= 0")
+            tolerance = ToleranceSpec(parameter=name, kind="fixed", quantity=quantity,
+                                      baseline=tolerance_value, baseline_cost=0.0, weight=weight)
+        else:
+            if class_name not in raw_tolerances:
+                raise ProblemError(
+                    f"unknown tolerance class {class_name!r}",
+                    key=tkey,
+                    found=class_name,
+                    expected="a [tolerances.NAME] table, or a fixed tolerance such as "
+                    '"0.01 mm"',
+                    suggestion=_suggest(class_name, list(raw_tolerances)),
+                )
+            if raw.get("size") is None and quantity == "length":
+                size = abs(value)
+            tolerance = _parse_tolerance_class(
+                name, quantity, class_name, raw_tolerances[class_name], units, weight,
+                size=size, span=span, parameter_key=key,
+            )
+    elif "span" in raw:
+        raise ProblemError("'span' is only meaningful with an iso492 tolerance",
+                           key=f"{key}.span", expected="a tolerance = \"CLASS\" of kind iso492")
+    return Parameter(name=name, value=value, quantity=quantity, range=motion_range,
+                     tolerance=tolerance)
+
+
+CLASS_KEYS: dict[str, tuple[str, ...]] = {
+    "iso286": ("kind", "grades", "deviation", "baseline", "cost"),
+    "iso492": ("kind", "classes", "size", "span", "baseline", "cost"),
+    "options": ("kind", "options", "baseline", "cost"),
+    "continuous": ("kind", "min", "max", "baseline", "cost"),
+    "processes": ("kind", "process", "baseline"),
+}
+
+
+def _parse_tolerance_class(
+    parameter: str,
+    quantity: QuantityKind,
+    class_name: str,
+    raw: Any,
+    units: Units,
+    weight: float,
+    *,
+    size: float | None,
+    span: float | None,
+    parameter_key: str,
+) -> ToleranceSpec:
+    key = f"tolerances.{class_name}"
+    table = _table(raw, key)
+    kind = table.get("kind")
+    if kind not in TOLERANCE_KINDS:
+        raise ProblemError(
+            "unknown tolerance kind",
+            key=f"{key}.kind",
+            found=kind,
+            expected="one of " + ", ".join(TOLERANCE_KINDS),
+            suggestion=_suggest(str(kind), TOLERANCE_KINDS),
+        )
+    _unknown_keys(table, CLASS_KEYS[kind], key)
+    common = {"parameter": parameter, "kind": kind, "quantity": quantity,
+              "class_name": class_name, "weight": weight}
+    if kind in ("iso286", "iso492", "options"):
+        options = _discrete_options(kind, quantity, table, units, key, size=size, span=span,
+                                    parameter_key=parameter_key)
+        names = [o[0] for o in options]
+        costs = _discrete_costs(table.get("cost"), names, options, key, kind, units, quantity)
+        built = sorted(
+            (Option(n, t, c * weight) for (n, t), c in zip(options, costs, strict=True)),
+            key=lambda o: (o.tolerance, o.cost),
+        )
+        spec = ToleranceSpec(**common, options=tuple(built),
+                             size=size if kind != "options" else None)
+        return _with_baseline(spec, table, units, key, names)
+    if kind == "continuous":
+        for bound in ("min", "max"):
+            if bound not in table:
+                raise ProblemError(f"a continuous class needs {bound!r}", key=f"{key}.{bound}",
+                                   expected="a tolerance value")
+        lower = _internal(table["min"], quantity, units, f"{key}.min")
+        upper = _internal(table["max"], quantity, units, f"{key}.max")
+        if lower <= 0:
+            raise ProblemError("the tightest tolerance must be positive", key=f"{key}.min",
+                               found=table["min"], expected="min > 0")
+        if not lower < upper:
+            raise ProblemError("min must be below max", key=f"{key}.max", found=table["max"],
+                               expected="max > min")
+        model = _model_cost(table.get("cost"), f"{key}.cost", units, quantity).scaled(weight)
+        spec = ToleranceSpec(**common, lower=lower, upper=upper, cost_model=model)
+        return _with_baseline(spec, table, units, key, [])
+    # processes
+    raw_processes = table.get("process")
+    if not isinstance(raw_processes, list) or not raw_processes:
+        raise ProblemError(
+            "a processes class needs at least one [[tolerances.CLASS.process]]",
+            key=f"{key}.process",
+            found=raw_processes,
+            expected="an array of tables with name, min, max and cost",
+        )
+    processes: list[Process] = []
+    for index, raw_process in enumerate(raw_processes):
+        pkey = f"{key}.process[{index}]"
+        process = _table(raw_process, pkey)
+        _unknown_keys(process, ("name", "min", "max", "cost"), pkey)
+        for needed in ("name", "min", "max", "cost"):
+            if needed not in process:
+                raise ProblemError(f"a process needs {needed!r}", key=f"{pkey}.{needed}",
+                                   expected="name, min, max and cost")
+        process_name = _string(process["name"], f"{pkey}.name")
+        if any(p.name == process_name for p in processes):
+            raise ProblemError("duplicate process name", key=f"{pkey}.name", found=process_name)
+        lower = _internal(process["min"], quantity, units, f"{pkey}.min")
+        upper = _internal(process["max"], quantity, units, f"{pkey}.max")
+        if lower <= 0 or not lower <= upper:
+            raise ProblemError("a process range needs 0 < min <= max", key=f"{pkey}.min",
+                               found=[process["min"], process["max"]],
+                               expected="0 < min <= max")
+        model = _model_cost(process["cost"], f"{pkey}.cost", units, quantity).scaled(weight)
+        processes.append(Process(process_name, lower, upper, model))
+    spec = ToleranceSpec(**common, processes=tuple(processes))
+    return _with_baseline(spec, table, units, key, [p.name for p in processes])
+
+
+def _discrete_options(
+    kind: str,
+    quantity: QuantityKind,
+    table: Mapping[str, Any],
+    units: Units,
+    key: str,
+    *,
+    size: float | None,
+    span: float | None,
+    parameter_key: str,
+) -> list[tuple[str, float]]:
+    """(name, tolerance [internal]) of every option of a discrete class."""
+    if kind == "iso286":
+        if quantity != "length":
+            raise ProblemError(
+                "iso286 grades tolerance lengths, but this parameter is an angle",
+                key=f"{parameter_key}.tolerance", expected="an iso492, options or continuous "
+                "class for an angle")
+        grades = table.get("grades")
+        if grades is None:
+            cost = table.get("cost")
+            grades = list(cost) if isinstance(cost, Mapping) and "model" not in cost else None
+        if not isinstance(grades, list) or not grades:
+            raise ProblemError("an iso286 class needs its grades", key=f"{key}.grades",
+                               found=grades, expected='an array such as ["IT5", "IT6", "IT7"]')
+        deviation = table.get("deviation", "band")
+        if deviation not in ("band", "half"):
+            raise ProblemError("unknown deviation", key=f"{key}.deviation", found=deviation,
+                               expected='"band" or "half"',
+                               suggestion=_suggest(str(deviation), ["band", "half"]))
+        factor = 1.0 if deviation == "band" else 0.5
+        assert size is not None
+        options = []
+        for index, grade in enumerate(grades):
+            gkey = f"{key}.grades[{index}]"
+            grade = _string(grade, gkey)
+            canonical = grade.strip().upper()
+            try:
+                micrometres = catalogues.iso286_tolerance(grade, size)
+            except CatalogueError as error:
+                # A grade ISO 286 lacks is the grade's fault; otherwise the size's.
+                where = gkey if canonical not in catalogues.ISO286_GRADES else (
+                    f"{parameter_key}.size")
+                raise CatalogueError(error.message, key=where, found=error.found,
+                                     expected=error.expected,
+                                     suggestion=error.suggestion) from None
+            if any(name == canonical for name, _ in options):
+                raise ProblemError("duplicate grade", key=gkey, found=grade)
+            options.append((canonical, micrometres * 1e-3 * factor))
+        return options
+    if kind == "iso492":
+        if quantity != "angle":
+            raise ProblemError(
+                "iso492 bearing classes tolerance joint angles, but this parameter is a length",
+                key=f"{parameter_key}.tolerance", expected="an iso286, options or continuous "
+                "class for a length")
+        classes = table.get("classes", list(catalogues.BEARING_CLASSES))
+        if not isinstance(classes, list) or not classes:
+            raise ProblemError("must be an array of bearing classes", key=f"{key}.classes",
+                               found=classes, expected='e.g. ["normal", "6", "5", "4", "2"]')
+        bore = size if size is not None else (
+            _length_mm(table["size"], units, f"{key}.size") if "size" in table else None)
+        if bore is None:
+            raise ProblemError("an iso492 class needs the bearing bore size", key=f"{key}.size",
+                               expected="size = BORE (mm) in the class or the parameter")
+        bearing_span = span if span is not None else (
+            _length_mm(table["span"], units, f"{key}.span") if "span" in table else None)
+        if bearing_span is None:
+            raise ProblemError("an iso492 class needs the span between the bearings",
+                               key=f"{key}.span",
+                               expected="span = DISTANCE (mm) in the class or the parameter")
+        options = []
+        for index, raw_class in enumerate(classes):
+            ckey = f"{key}.classes[{index}]"
+            try:
+                canonical = catalogues.bearing_class(raw_class)
+            except ProblemError as error:
+                raise CatalogueError(error.message, key=ckey, found=error.found,
+                                     expected=error.expected,
+                                     suggestion=error.suggestion) from None
+            try:
+                ring = catalogues.iso492_inner_ring(canonical, bore)
+            except CatalogueError as error:
+                raise CatalogueError(error.message, key=f"{parameter_key}.size",
+                                     found=error.found, expected=error.expected) from None
+            if any(name == canonical for name, _ in options):
+                raise ProblemError("duplicate bearing class", key=ckey, found=raw_class)
+            # Angular tolerance of a shaft in two bearings: runout over the span. [rad]
+            options.append((canonical, ring.radial_runout * 1e-3 / bearing_span))
+        return options
+    raw_options = _table(table.get("options"), f"{key}.options",
+                         what="a table { NAME = tolerance, ... }")
+    if not raw_options:
+        raise ProblemError("an options class needs options", key=f"{key}.options",
+                           expected="a table { NAME = tolerance, ... }")
+    options = []
+    for option_name, raw_value in raw_options.items():
+        okey = f"{key}.options.{option_name}"
+        tolerance = _internal(raw_value, quantity, units, okey)
+        if tolerance < 0:
+            raise ProblemError("a tolerance must not be negative", key=okey, found=raw_value,
+                               expected="a tolerance >= 0")
+        options.append((str(option_name), tolerance))
+    return options
+
+
+def _canonical_option(kind: str, name: Any, names: Sequence[str]) -> str | None:
+    if kind == "iso492":
+        try:
+            return catalogues.bearing_class(name)
+        except ProblemError:
+            return None
+    if kind == "iso286" and isinstance(name, str):
+        return name.strip().upper()
+    return str(name)
+
+
+def _discrete_costs(
+    raw: Any,
+    names: Sequence[str],
+    options: Sequence[tuple[str, float]],
+    key: str,
+    kind: str,
+    units: Units,
+    quantity: QuantityKind,
+) -> list[float]:
+    ckey = f"{key}.cost"
+    if raw is None:
+        raise ProblemError("a tolerance class needs a cost", key=ckey,
+                           expected="a table { OPTION = cost, ... } or a cost model")
+    table = _table(raw, ckey, what="a table { OPTION = cost, ... } or { model = ... }")
+    if "model" in table:
+        model = _model_cost(table, ckey, units, quantity)
+        costs = [float(model.cost(t)) if t > 0 else math.inf for _, t in options]
+        return costs
+    by_name: dict[str, float] = {}
+    for raw_name, raw_cost in table.items():
+        canonical = _canonical_option(kind, raw_name, names)
+        if canonical not in names:
+            raise ProblemError(
+                "cost given for an option that the class does not offer",
+                key=f"{ckey}.{raw_name}",
+                found=raw_name,
+                expected="one of " + ", ".join(names),
+                suggestion=_suggest(str(raw_name), names),
+            )
+        value = _number(raw_cost, f"{ckey}.{raw_name}")
+        if value < 0:
+            raise ProblemError("a cost must not be negative", key=f"{ckey}.{raw_name}",
+                               found=raw_cost, expected="a cost >= 0")
+        by_name[canonical] = value
+    missing = [n for n in names if n not in by_name]
+    if missing:
+        raise ProblemError(f"no cost for option {missing[0]!r}", key=ckey,
+                           expected="a cost for every option: " + ", ".join(names))
+    return [by_name[n] for n in names]
+
+
+def _model_cost(raw: Any, key: str, units: Units, quantity: QuantityKind) -> CostModel:
+    table = _table(raw, key, what="a cost model such as { model = \"reciprocal\", a = 0, b = 1 }")
+    # The model is written for tolerances in the file's unit; convert it to internal units.
+    return cost_model_from_mapping(table, key=key).in_unit(units.factor(quantity))
+
+
+def _with_baseline(
+    spec: ToleranceSpec, table: Mapping[str, Any], units: Units, key: str, names: Sequence[str]
+) -> ToleranceSpec:
+    from dataclasses import replace
+
+    if "baseline" not in table:
+        return spec
+    raw = table["baseline"]
+    bkey = f"{key}.baseline"
+    if spec.is_discrete:
+        option_names = [o.name for o in spec.options]
+        canonical = _canonical_option(spec.kind, raw, option_names) if isinstance(
+            raw, str | int) and not isinstance(raw, bool) else None
+        if canonical in option_names and not (
+            spec.kind == "options" and not isinstance(raw, str)
+        ):
+            option = next(o for o in spec.options if o.name == canonical)
+            return replace(spec, baseline=option.tolerance, baseline_choice=option.name,
+                           baseline_cost=option.cost)
+        if isinstance(raw, str):
+            try:
+                value = parse_quantity(raw, key=bkey).to_internal(spec.quantity, units)
+            except ProblemError:
+                raise ProblemError(
+                    "unknown baseline option",
+                    key=bkey,
+                    found=raw,
+                    expected="one of " + ", ".join(option_names) + " or a tolerance value",
+                    suggestion=_suggest(raw, option_names),
+                ) from None
+        else:
+            value = _internal(raw, spec.quantity, units, bkey)
+        if value <= 0:
+            raise ProblemError("a baseline tolerance must be positive", key=bkey, found=raw,
+                               expected="a tolerance > 0")
+        # A value between options is costed as the cheapest option at least as tight.
+        tight = [o for o in spec.options if o.tolerance <= value * (1 + 1e-9)]
+        choice = min(tight, key=lambda o: o.cost) if tight else None
+        return replace(spec, baseline=value, baseline_choice=None,
+                       baseline_cost=choice.cost if choice else None)
+    if spec.kind == "processes" and isinstance(raw, str) and raw in names:
+        process = next(p for p in spec.processes if p.name == raw)
+        return replace(spec, baseline=process.upper, baseline_choice=process.name,
+                       baseline_cost=float(process.cost.cost(process.upper)))
+    try:
+        value = _internal(raw, spec.quantity, units, bkey)
+    except ProblemError as error:
+        if spec.kind == "processes" and isinstance(raw, str):
+            raise ProblemError("unknown baseline process", key=bkey, found=raw,
+                               expected="a process name or a tolerance value",
+                               suggestion=_suggest(raw, names)) from None
+        raise error
+    if value <= 0:
+        raise ProblemError("a baseline tolerance must be positive", key=bkey, found=raw,
+                           expected="a tolerance > 0")
+    if spec.kind == "continuous":
+        assert spec.lower is not None and spec.upper is not None
+        if not spec.lower * (1 - 1e-12) <= value <= spec.upper * (1 + 1e-12):
+            raise ProblemError("the baseline lies outside [min, max]", key=bkey, found=raw,
+                               expected="min <= baseline <= max")
+        return replace(spec, baseline=value, baseline_cost=spec.cost_of(value))
+    holding = [p for p in spec.processes if p.lower * (1 - 1e-12) <= value <= p.upper * (1 + 1e-12)]
+    if not holding:
+        raise ProblemError("no process holds the baseline tolerance", key=bkey, found=raw,
+                           expected="a tolerance inside one process's [min, max]")
+    best = min(holding, key=lambda p: float(p.cost.cost(value)))
+    return replace(spec, baseline=value, baseline_choice=best.name,
+                   baseline_cost=float(best.cost.cost(value)))
+
+
+def _parse_outputs(data: Mapping[str, Any], chains: Mapping[str, Any]) -> tuple[Output, ...]:
+    raw_outputs = _table(data.get("outputs", {}), "outputs")
+    if not raw_outputs:
+        raise ProblemError("the problem has no outputs", key="outputs",
+                           expected='an [outputs] table such as tip = { point = "E" }')
+    outputs = []
+    for output_name, raw in raw_outputs.items():
+        key = f"outputs.{output_name}"
+        table = _table(raw, key, what='a table such as { point = "CHAIN" }')
+        kinds = [k for k in table]
+        if len(kinds) != 1 or kinds[0] not in OUTPUT_KINDS:
+            bad = next((k for k in kinds if k not in OUTPUT_KINDS), kinds[-1] if kinds else None)
+            raise ProblemError(
+                "an output is exactly one of " + ", ".join(OUTPUT_KINDS),
+                key=f"{key}.{bad}" if bad else key,
+                found=bad if bad else table,
+                expected='e.g. { point = "CHAIN" } or { line = ["A", "B"] }',
+                suggestion=_suggest(str(bad), list(OUTPUT_KINDS)) if bad else None,
+            )
+        kind = kinds[0]
+        count = OUTPUT_KINDS[kind][0]
+        value = table[kind]
+        names = [value] if isinstance(value, str) else value
+        if not isinstance(names, list) or len(names) != count or not all(
+            isinstance(n, str) for n in names
+        ):
+            raise ProblemError(
+                f"a {kind} output takes {count} chain name(s)",
+                key=f"{key}.{kind}",
+                found=value,
+                expected='"CHAIN"' if count == 1 else '["CHAIN_A", "CHAIN_B"]',
+            )
+        for chain_name in names:
+            if chain_name not in chains:
+                raise ProblemError(
+                    f"unknown chain {chain_name!r}",
+                    key=f"{key}.{kind}",
+                    found=chain_name,
+                    expected="a chain defined in [chains]",
+                    suggestion=_suggest(chain_name, list(chains)),
+                )
+        if count == 2 and names[0] == names[1]:
+            raise ProblemError(f"a {kind} needs two different chains", key=f"{key}.{kind}",
+                               found=value)
+        outputs.append(Output(str(output_name), kind, tuple(names)))
+    return tuple(outputs)
+
+
+def _parse_requirements(
+    data: Mapping[str, Any], outputs: Sequence[Output], units: Units
+) -> tuple[Requirement, ...]:
+    raw = data.get("requirements", [])
+    if not isinstance(raw, list):
+        raise ProblemError("must be an array of tables ([[requirements]])", key="requirements",
+                           found=raw)
+    by_name = {o.name: o for o in outputs}
+    requirements: list[Requirement] = []
+    seen: set[tuple[str, str, str]] = set()
+    for index, item in enumerate(raw):
+        key = f"requirements[{index}]"
+        table = _table(item, key)
+        _unknown_keys(table, ("output", "component", "limit", "method"), key)
+        if "output" not in table:
+            raise ProblemError("a requirement needs an output", key=f"{key}.output",
+                               expected="the name of an output")
+        output_name = _string(table["output"], f"{key}.output")
+        if output_name not in by_name:
+            raise ProblemError(
+                f"unknown output {output_name!r}",
+                key=f"{key}.output",
+                found=output_name,
+                expected="an output defined in [outputs]",
+                suggestion=_suggest(output_name, list(by_name)),
+            )
+        output = by_name[output_name]
+        if "component" in table:
+            component = _string(table["component"], f"{key}.component")
+            if component not in output.components:
+                raise ProblemError(
+                    f"output {output_name!r} ({output.kind}) has no component {component!r}",
+                    key=f"{key}.component",
+                    found=component,
+                    expected="one of " + ", ".join(output.components),
+                    suggestion=_suggest(component, output.components),
+                )
+            components: tuple[str, ...] = (component,)
+        else:
+            components = output.components
+        method = table.get("method", "worst-case")
+        if method not in METHODS:
+            raise ProblemError("unknown method", key=f"{key}.method", found=method,
+                               expected='"worst-case" or "rss"',
+                               suggestion=_suggest(str(method), METHODS))
+        if "limit" not in table:
+            raise ProblemError("a requirement needs a limit", key=f"{key}.limit",
+                               expected="the largest permitted error")
+        quantities = {component_quantity(output.kind, c) for c in components}
+        limit_quantity = parse_quantity(table["limit"], key=f"{key}.limit")
+        if len(quantities) > 1 and limit_quantity.unit is not None:
+            raise ProblemError(
+                f"the components of {output_name!r} mix lengths and angles, so the limit "
+                "cannot carry one unit",
+                key=f"{key}.limit",
+                found=table["limit"],
+                expected="a bare number (in the file's units) or one requirement per component",
+            )
+        for component in components:
+            quantity = component_quantity(output.kind, component)
+            limit = limit_quantity.to_internal(quantity, units)
+            if limit <= 0:
+                raise ProblemError("a limit must be positive", key=f"{key}.limit",
+                                   found=table["limit"], expected="a limit > 0")
+            identity = (output_name, component, method)
+            if identity in seen:
+                raise ProblemError(
+                    f"{output_name}.{component} ({method}) is limited twice",
+                    key=key,
+                    expected="one requirement per output component and method",
+                )
+            seen.add(identity)
+            requirements.append(
+                Requirement(output_name, component, limit, method, quantity, key)
+            )
+    return tuple(requirements)
+
+
+def _parse_workspace(data: Mapping[str, Any]) -> Workspace:
+    table = _table(data.get("workspace", {}), "workspace")
+    _unknown_keys(table, ("grid", "starts"), "workspace")
+    values = {}
+    for name, minimum in (("grid", 2), ("starts", 1)):
+        if name in table:
+            raw = table[name]
+            if isinstance(raw, bool) or not isinstance(raw, int) or raw < minimum:
+                raise ProblemError("must be a whole number", key=f"workspace.{name}", found=raw,
+                                   expected=f"an integer >= {minimum}")
+            values[name] = raw
+    return Workspace(**values)
+
+
+# --------------------------------------------------------------------------- editing
+
+
+def set_dotted(data: dict[str, Any], key: str, value: Any) -> None:
+    """Set a value addressed by a study's dotted key (requirements by output name).
+
+    ``requirements.OUTPUT[.COMPONENT].limit`` addresses the requirement(s) of that output (and
+    component); every other key is a plain path of tables. A key that addresses nothing is a
+    :class:`ProblemError`.
+    """
+    parts = key.split(".")
+    if parts[0] == "requirements":
+        if len(parts) not in (3, 4):
+            raise ProblemError("a requirement key is requirements.OUTPUT[.COMPONENT].FIELD",
+                               key=key, found=key)
+        output_name, field_name = parts[1], parts[-1]
+        component = parts[2] if len(parts) == 4 else None
+        matches = [
+            r for r in data.get("requirements", [])
+            if isinstance(r, dict) and r.get("output") == output_name
+            and (component is None or r.get("component") == component)
+        ]
+        if not matches:
+            outputs = sorted({str(r.get("output")) for r in data.get("requirements", [])
+                              if isinstance(r, dict)})
+            raise ProblemError("no requirement matches this key", key=key, found=output_name,
+                               expected="requirements.OUTPUT[.COMPONENT].limit with OUTPUT one of "
+                               + ", ".join(outputs), suggestion=_suggest(output_name, outputs))
+        if field_name not in ("limit", "method"):
+            raise ProblemError("only a requirement's limit or method can be swept", key=key,
+                               found=field_name, expected="limit or method",
+                               suggestion=_suggest(field_name, ["limit", "method"]))
+        for requirement in matches:
+            requirement[field_name] = value
+        return
+    node: Any = data
+    for depth, part in enumerate(parts[:-1]):
+        if not isinstance(node, dict) or part not in node:
+            options = list(node) if isinstance(node, dict) else []
+            raise ProblemError("this key addresses nothing in the problem file", key=key,
+                               found=".".join(parts[: depth + 1]),
+                               expected="a path of existing tables",
+                               suggestion=_suggest(part, options))
+        node = node[part]
+    last = parts[-1]
+    if not isinstance(node, dict):
+        raise ProblemError("this key addresses nothing in the problem file", key=key, found=key)
+    if last not in node:
+        # A new optional key inside an existing table is allowed (e.g. a parameter's size);
+        # a misspelling is caught when the edited problem is validated.
+        pass
+    node[last] = value
