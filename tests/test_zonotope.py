@@ -82,7 +82,7 @@ def check_exact(generators: np.ndarray) -> ZonotopeMax:
     return result
 
 
-# --- strategies -----------------------------------------------------------------------------------
+# --- strategies ----------------------------------------------------------------------------------
 
 finite = st.floats(-10.0, 10.0, allow_nan=False, allow_infinity=False)
 small_int = st.integers(-3, 3).map(float)
@@ -122,7 +122,7 @@ def parallel_generators(draw: st.DrawFn) -> np.ndarray:
     return base[..., which] * np.array(factor)
 
 
-# --- exactness against brute force -----------------------------------------------------------------
+# --- exactness against brute force ---------------------------------------------------------------
 
 
 @settings(max_examples=150, deadline=None, database=None)
@@ -189,20 +189,44 @@ def test_two_lead_screws_and_line_error() -> None:
     check_exact(g)
 
 
-def test_enumeration_alone_is_exact(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Reference: brute force, with the safety ascent switched off on degenerate inputs."""
-    monkeypatch.setattr(zonotope_module, "_ASCENT_ITERATIONS", 0)
-    rng = np.random.default_rng(5)
+def degenerate_sets(rng: np.random.Generator) -> list[np.ndarray]:
+    """Degenerate generator sets (200 poses each, n = 6..8), every pose of rank >= 2."""
     coplanar = rng.integers(-3, 4, size=(200, 3, 8)).astype(float)
     coplanar[:, 2] = 0.0
+    coplanar[:, 0, 0] = 5.0  # keeps every pose of rank 2
+    coplanar[:, 1, 1] = 5.0
     mixed = rng.normal(size=(200, 3, 8))
     mixed[..., 2] = mixed[..., 0] + mixed[..., 1]
     mixed[..., 3] = -mixed[..., 0]
     mixed[..., 6] = 0.0
+    # Three classes of antiparallel pairs in a plane: every corner has a parallel partner of
+    # its first circle, so the sign rule for parallel generators is exercised on every pair.
+    u, v = rng.normal(size=(2, 200, 3, 1))
+    classes = np.concatenate([u, -0.5 * u, v, -2.0 * v, u + v, -(u + v)], axis=-1)
     ties = rng.integers(-1, 2, size=(200, 3, 8)).astype(float)
-    for g in (coplanar, mixed, ties, rng.normal(size=(200, 3, 8))):
+    ties[:, :, :3] = np.eye(3)
+    return [coplanar, mixed, classes, ties, rng.normal(size=(200, 3, 7))]
+
+
+def test_enumeration_alone_is_exact(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Reference: brute force, with the safety ascent switched off on degenerate inputs."""
+    monkeypatch.setattr(zonotope_module, "_ASCENT_ITERATIONS", 0)
+    for g in degenerate_sets(np.random.default_rng(5)):
         result = zonotope_max_norm(g)
         assert_close(result.value, brute_force(g), tolerance(g))
+
+
+def test_corner_candidates_alone_reach_the_maximum() -> None:
+    """Reference: brute force. The best of the 4 sector vertices at the corners of all pairs,
+    without the generator-direction candidates and the ascent, is already the maximum."""
+    for g in degenerate_sets(np.random.default_rng(8)):
+        flat = np.ascontiguousarray(np.swapaxes(g, -1, -2))
+        unit = zonotope_module._normalise_poses(flat)
+        ia, ib = np.triu_indices(g.shape[-1], k=1)
+        length2 = zonotope_module._pair_candidates(unit, ia, ib)[3]
+        best = np.sqrt(length2.reshape(len(g), -1).max(axis=1))
+        unit_g = np.swapaxes(unit, -1, -2)
+        assert_close(best, brute_force(unit_g), tolerance(unit_g))
 
 
 def test_mixed_scales_and_scale_invariance() -> None:
@@ -214,7 +238,7 @@ def test_mixed_scales_and_scale_invariance() -> None:
         np.testing.assert_allclose(zonotope_max_norm(c * g).value, c * result.value, rtol=1e-13)
 
 
-# --- closed forms and small n ----------------------------------------------------------------------
+# --- closed forms and small n --------------------------------------------------------------------
 
 
 @pytest.mark.parametrize("batch", BATCH_SHAPES)

@@ -52,15 +52,18 @@ def component_values(
 
     out = np.empty((jacobian.shape[0], len(components)))
     for k, component in enumerate(components):
-        rows = jacobian[:, list(component.rows), :]
+        # Only the parameters that can move this component enter its sums (fewer generators).
+        columns = model.component_columns(component)
+        rows = jacobian[:, list(component.rows), :][:, :, columns]
+        weights = tolerances[columns]
         if method == "rss":
-            out[:, k] = np.sqrt(np.sum((rows * tolerances) ** 2, axis=(1, 2)))
+            out[:, k] = np.sqrt(np.sum((rows * weights) ** 2, axis=(1, 2)))
         elif not component.is_vector:
-            out[:, k] = scalar_worst_case(rows[:, 0, :], tolerances)
+            out[:, k] = scalar_worst_case(rows[:, 0, :], weights)
         else:
-            generators = rows * tolerances
+            generators = rows * weights
             result = zonotope_max_norm(generators) if exact else zonotope_norm_lower(generators)
-            out[:, k] = result[0] if isinstance(result, tuple) else result.value
+            out[:, k] = result.value
     return out
 
 
@@ -262,31 +265,49 @@ def workspace_maxima(
     from .workspace import maximise_on_box
 
     lower, upper = motion_box(problem)
-    groups: dict[str, list[int]] = {}
-    for k, (_, method) in enumerate(targets):
-        groups.setdefault(method, []).append(k)
+    nominal_pose = np.array([p.value for p in problem.motion_parameters])
+    values = np.empty(len(targets))
+    poses = np.repeat(nominal_pose[None, :], len(targets), axis=0)
+    # Search each group of targets over the sub-box of the motion variables it depends on.
+    groups: dict[tuple[int, ...], list[int]] = {}
+    for k, (component, _) in enumerate(targets):
+        groups.setdefault(model.component_dependencies(component), []).append(k)
+    for dependencies, members in groups.items():
+        group = [targets[k] for k in members]
+        methods: dict[str, list[int]] = {}
+        for m, (_, method) in enumerate(group):
+            methods.setdefault(method, []).append(m)
+        columns = list(dependencies)
 
-    def evaluate(poses: NDArray, exact: bool) -> NDArray:
-        jacobian = model.jacobian(poses_to_points(problem, poses))
-        out = np.empty((poses.shape[0], len(targets)))
-        for method, indices in groups.items():
-            out[:, indices] = component_values(
-                model, jacobian, tolerances, [targets[k][0] for k in indices], method, exact=exact
-            )
-        return out
+        def evaluate(sub_poses: NDArray, exact: bool, group=group, methods=methods,
+                     columns=columns) -> NDArray:
+            full = np.repeat(nominal_pose[None, :], sub_poses.shape[0], axis=0)
+            full[:, columns] = sub_poses
+            jacobian = model.jacobian(poses_to_points(problem, full))
+            out = np.empty((full.shape[0], len(group)))
+            for method, indices in methods.items():
+                out[:, indices] = component_values(
+                    model, jacobian, tolerances, [group[i][0] for i in indices], method,
+                    exact=exact)
+            return out
 
-    if len(lower) == 0:
-        values = evaluate(np.zeros((1, 0)), True)[0]
-        return WorkspaceMaxima(values, np.zeros((len(targets), 0)))
-    found = maximise_on_box(
-        lambda q: evaluate(q, True),
-        lower,
-        upper,
-        grid=problem.workspace.grid,
-        starts=problem.workspace.starts,
-        screen=lambda q: evaluate(q, False),
-    )
-    return WorkspaceMaxima(np.asarray(found.values), np.asarray(found.points))
+        if not columns:
+            values[members] = evaluate(np.zeros((1, 0)), True)[0]
+            continue
+        # The search itself uses the cheap vertex ascent for vector components (a lower bound
+        # that is almost always exact); the value at the point found is then computed exactly.
+        found = maximise_on_box(
+            lambda q, f=evaluate: f(q, False),
+            lower[columns],
+            upper[columns],
+            grid=problem.workspace.grid,
+            starts=problem.workspace.starts,
+        )
+        exact_values = evaluate(np.asarray(found.points), True)
+        for m, k in enumerate(members):
+            values[k] = exact_values[m, m]
+            poses[k, columns] = found.points[m]
+    return WorkspaceMaxima(values, poses)
 
 
 def analysis_targets(problem: Problem, model: ErrorModel) -> list[tuple[Component, str, int | None]]:

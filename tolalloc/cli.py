@@ -400,6 +400,367 @@ def _render_analysis(problem: Problem, result: AnalysisResult, title: str = "") 
         console.print(f"Baseline: {verdict}{proof}.")
 
 
+# ---------------------------------------------------------------------------- map
+
+
+@app.command("map")
+def map_command(
+    file: FileArgument = None,
+    x: Annotated[str, typer.Option("--x", help="Motion variable of the horizontal axis.",
+                                   show_default=False)] = ...,  # type: ignore[assignment]
+    y: Annotated[str, typer.Option("--y", help="Motion variable of the vertical axis.",
+                                   show_default=False)] = ...,  # type: ignore[assignment]
+    output: Annotated[Optional[list[str]], typer.Option(  # noqa: UP045
+        "--output", help="Output to map (repeatable). Default: every output that a "
+        "requirement limits.")] = None,
+    signed: Annotated[bool, typer.Option(
+        "--signed", help="Map J·t with every deviation at +tolerance (the paper's Fig. 4) "
+        "instead of the worst case.")] = False,
+    tolerances: Annotated[str, typer.Option(
+        "--tolerances", help='"baseline" or a JSON file written by allocate --json.')
+    ] = "baseline",
+    png: Annotated[Optional[Path], typer.Option(  # noqa: UP045
+        "--png", help="Write the figure to this PNG file (no figure without it).",
+        show_default=False)] = None,
+    surface: Annotated[bool, typer.Option(
+        "--surface", help="Draw 3-D surfaces instead of filled contours (with --png).")
+    ] = False,
+    resolution: Annotated[int, typer.Option(
+        "--resolution", help="Grid points per variable.", min=2)] = 101,
+    json_output: JsonOption = False,
+) -> None:
+    """Error surfaces over two motion variables (the others at their values)."""
+
+    def body() -> None:
+        from .errors import ProblemError
+        from .maps import error_map
+
+        problem = _load(file)
+        if surface and png is None:
+            raise ProblemError("--surface draws the figure, which needs a file", key="--surface",
+                               expected="--png PATH as well")
+        result = error_map(problem, x, y, output=output or None, signed=signed,
+                           tolerances=tolerances, resolution=resolution)
+        if png is not None:
+            from .report import map_plot
+
+            map_plot(result, png, surface=surface)
+        document = result.to_dict()
+        if json_output:
+            _print_json(document)
+            return
+        console = _console()
+        fixed = ", ".join(f"{name}={fmt(value)}" for name, value in result.fixed.items())
+        console.print(
+            f"[bold]{problem.name}[/]: {result.kind} over ({x}, {y}) on a "
+            f"{len(result.x_values)} x {len(result.y_values)} grid; tolerances "
+            f"{result.tolerance_source}" + (f"; fixed {fixed}" if fixed else ""))
+        where = f"({x}, {y})"
+        table = _table(f"Map over {x} ({result.x_unit}) and {y} ({result.y_unit})",
+                       ["output.component", "unit", "min", f"at min {where}", "max",
+                        f"at max {where}", "limit"], right=["min", "max", "limit"])
+
+        def at(pose: dict[str, float]) -> str:
+            return f"({fmt(pose[x])}, {fmt(pose[y])})"
+
+        for label, entry in document["components"].items():
+            table.add_row(label, entry["unit"], fmt(entry["min"]), at(entry["at_min"]),
+                          fmt(entry["max"]), at(entry["at_max"]), fmt(entry["limit"]))
+        console.print(table)
+        if png is not None:
+            console.print(f"Figure: {png}")
+
+    _run(body)
+
+
+# ---------------------------------------------------------------------------- report
+
+
+@app.command()
+def report(
+    file: FileArgument = None,
+    out: Annotated[Optional[Path], typer.Option(  # noqa: UP045
+        "--out", help="Directory of the report. Default: reports/<problem file stem>/.",
+        show_default=False)] = None,
+    format: Annotated[str, typer.Option(
+        "--format", help='"md" (report.md with PNG figures beside it) or "html" (one '
+        "self-contained file).")] = "md",
+    samples: Annotated[Optional[int], typer.Option(  # noqa: UP045
+        "--samples", help="Monte Carlo samples of the verification (default: verify's).",
+        min=1, show_default=False)] = None,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the verification.")] = 0,
+    resolution: Annotated[int, typer.Option(
+        "--resolution", help="Grid points per variable of the error maps.", min=2)] = 81,
+    json_output: JsonOption = False,
+) -> None:
+    """Analysis, allocation, verification and error maps in one report with figures."""
+
+    def body() -> None:
+        from .report import write_report
+
+        problem = _load(file)
+        progress = None if json_output else (
+            lambda message: _console(stderr=True).print(f"{message}...", markup=False))
+        result = write_report(problem, out, format=format, seed=seed, samples=samples,
+                              resolution=resolution, progress=progress)
+        if json_output:
+            _print_json(result.to_dict())
+            return
+        console = _console()
+        console.print(f"Report: {result.report}")
+        for path in result.files:
+            if path != result.report:
+                console.print(f"  {path}")
+
+    _run(body)
+
+
+# ---------------------------------------------------------------------------- study
+
+
+@app.command()
+def study(
+    study_file: Annotated[Path, typer.Argument(metavar="STUDY", show_default=False,
+                                               help="Study file (TOML, spec §3).")],
+    jobs: Annotated[Optional[int], typer.Option(  # noqa: UP045
+        "--jobs", "-j", min=1, help="Local worker processes (default: the study's "
+        "[study] jobs, else the number of CPUs).")] = None,
+    scheduler: Annotated[Optional[str], typer.Option(  # noqa: UP045
+        "--scheduler", help="Run on an existing Dask distributed cluster: the scheduler's "
+        "address, e.g. tcp://host:8786.")] = None,
+    out: Annotated[Optional[Path], typer.Option(  # noqa: UP045
+        "--out", help="Output directory (default: reports/<study name>/).")] = None,
+    json_output: JsonOption = False,
+) -> None:
+    """Run every case of a study, resumably (finished cases are kept and skipped)."""
+
+    def body() -> int:
+        from rich.markup import escape
+
+        from .errors import ProblemError
+
+        try:
+            return study_body()
+        except ProblemError as error:
+            # Escaped: a key path such as [sweep] must not be read as console markup.
+            _console(stderr=True).print(f"[bold red]error:[/] {escape(str(error))}")
+            return EXIT_INPUT
+
+    def study_body() -> int:
+        from .studies import load_study, run_study
+
+        definition = load_study(study_file)
+        progress_display = None
+        show = not json_output and sys.stderr.isatty()
+        if show:
+            from rich.progress import (
+                BarColumn,
+                MofNCompleteColumn,
+                Progress,
+                TextColumn,
+                TimeElapsedColumn,
+                TimeRemainingColumn,
+            )
+
+            progress_display = Progress(
+                TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                TextColumn("failed {task.fields[failed]}"), TimeElapsedColumn(),
+                TextColumn("left"), TimeRemainingColumn(),
+                console=_console(stderr=True), transient=False,
+            )
+        task: list[Any] = []
+
+        def on_progress(state: Any) -> None:
+            if progress_display is None:
+                return
+            if not task:
+                task.append(progress_display.add_task(definition.name, total=state.total,
+                                                      completed=state.done,
+                                                      failed=state.failed))
+            else:
+                progress_display.update(task[0], advance=1, failed=state.failed)
+
+        if progress_display is not None:
+            with progress_display:
+                result = run_study(definition, jobs=jobs, scheduler=scheduler, out=out,
+                                   progress=on_progress)
+        else:
+            result = run_study(definition, jobs=jobs, scheduler=scheduler, out=out)
+        document = result.to_dict()
+        if json_output:
+            _print_json(document)
+        else:
+            _render_study(result, document)
+        return EXIT_OK
+
+    _run(body)
+
+
+def _render_study(result: Any, document: dict[str, Any]) -> None:
+    from rich.markup import escape
+
+    console = _console()
+    keys = document["keys"]
+    records = result.ordered()
+    shown = records[:40]
+    table = _table(f"Study {document['study']}: {document['cases']} cases, {document['done']} "
+                   f"done, {document['failed']} failed", ["case", *keys, "status", "total cost"],
+                   right=[*keys, "total cost"])
+    for record in shown:
+        status = record["status"]
+        table.add_row(record["case"], *[escape(str(record["values"].get(k))) for k in keys],
+                      status if status == "optimal" else f"[red]{status}[/]",
+                      fmt(record.get("total_cost")))
+    console.print(table)
+    if len(records) > len(shown):
+        console.print(f"... {len(records) - len(shown)} more cases in results.csv")
+    statuses = ", ".join(f"{k} {v}" for k, v in document["statuses"].items() if v)
+    console.print(f"{statuses}; {document['ran']} run now, {document['skipped']} kept from "
+                  f"earlier runs, {document['seconds']:.1f} s.")
+    if document["cheapest"]:
+        cheapest = document["cheapest"]
+        values = escape(", ".join(f"{k}={v}" for k, v in cheapest["values"].items()))
+        console.print(f"Cheapest: {values}: total cost {fmt(cheapest['total_cost'])}.")
+    console.print(f"Results in {document['out']}/ (results.csv, summary.md, figures).")
+
+
+# ---------------------------------------------------------------------------- verify
+
+
+@app.command()
+def verify(
+    file: FileArgument = None,
+    allocation: Annotated[Optional[Path], typer.Option(  # noqa: UP045
+        "--allocation", help="An `allocate --json` result to verify (default: the baseline "
+        "tolerances).", show_default=False)] = None,
+    samples: Annotated[int, typer.Option("--samples", help="Workspace samples (poses uniform "
+                                         "over the motion ranges).")] = 100_000,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the random draws.")] = 0,
+    distribution: Annotated[str, typer.Option(
+        "--distribution", help="Deviations: uniform in [-t, t], normal with sigma = t/3 (not "
+        "truncated), or vertices (each +-t).")] = "uniform",
+    json_output: JsonOption = False,
+) -> None:
+    """Nonlinear Monte Carlo check of tolerances: actual errors against every limit.
+
+    Exit code 0 when every requirement holds on every sample, 4 when one does not.
+    """
+
+    def body() -> int:
+        from .errors import ProblemError
+        from .verify import (
+            poses_from_allocation,
+            read_allocation,
+            tolerances_from_allocation,
+            worst_poses_from_allocation,
+        )
+        from .verify import verify as compute
+
+        problem = _load(file)
+        tolerances = extra = worst = None
+        if allocation is not None:
+            document = read_allocation(allocation)
+            try:
+                tolerances = tolerances_from_allocation(problem, document)
+                extra = poses_from_allocation(problem, document)
+                worst = worst_poses_from_allocation(problem, document)
+            except ProblemError as error:
+                raise error.located(file=str(allocation)) from None
+        show = not json_output and sys.stderr.isatty()
+        result = _with_progress(
+            show, lambda progress: compute(
+                problem, tolerances, samples=samples, seed=seed, distribution=distribution,
+                extra_poses=extra, worst_poses=worst, progress=progress))
+        if json_output:
+            _print_json(result.to_dict())
+        else:
+            _render_verify(problem, result.to_dict(),
+                           "allocation " + str(allocation) if allocation else "baseline")
+        return EXIT_OK if result.ok else EXIT_CHECK
+
+    _run(body)
+
+
+def _with_progress(show: bool, work: Callable[[Any], Any]) -> Any:
+    """Run ``work(progress)`` with a rich progress bar on stderr when ``show``."""
+    if not show:
+        return work(None)
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    with Progress(TextColumn("sampling"), BarColumn(), MofNCompleteColumn(),
+                  TimeElapsedColumn(), TimeRemainingColumn(), console=_console(stderr=True),
+                  transient=True) as bar:
+        task = bar.add_task("sampling", total=None)
+
+        def progress(done: int, total: int) -> None:
+            bar.update(task, completed=done, total=total)
+
+        return work(progress)
+
+
+def _render_verify(problem: Problem, document: dict[str, Any], what: str) -> None:
+    console = _console()
+    tolerances = ", ".join(f"{n}={fmt(v)}" for n, v in document["tolerances"].items())
+    focus = (f" + {document['focus_samples']} at {len(document['focus_poses'])} worst-case "
+             "poses" if document["focus_samples"] else "")
+    console.print(f"[bold]{problem.name}[/]: nonlinear Monte Carlo of the {what} "
+                  f"({problem.units.length}, {problem.units.angle}): {tolerances}")
+    console.print(f"{document['samples']} samples{focus}, seed {document['seed']}, "
+                  f"{document['distribution']} deviations")
+    from rich import box
+
+    columns = ["requirement", "limit", "max actual", "max linear", "max |diff|", "ok"]
+    table = _table("Actual (nonlinear) and first-order errors, largest over the samples",
+                   columns, right=columns[1:5])
+    second = ["requirement", "within", "95% CI", "vertex actual", "vertex linear", "ok"]
+    shares = _table("Share of the workspace samples within the limit; actual error at the "
+                    "linear worst-case vertex", second, right=second[1:5])
+    for t in (table, shares):
+        t.box = box.SIMPLE_HEAD
+    for line in document["requirements"]:
+        quantity = "length" if line["component"] in ("x", "y", "z", "norm", "d", "dx", "dy",
+                                                      "dz") else "angle"
+        unit = _unit(problem, quantity)
+        label = f"{line['output']}.{line['component']}" + (
+            " (rss)" if line["method"] == "rss" else "")
+        table.add_row(
+            label, f"{fmt(line['limit'])} {unit}", fmt(line["max_nonlinear"]),
+            fmt(line["max_linear"]), fmt(line["max_difference"], 2),
+            "[green]yes[/]" if line["ok"] else f"[red]NO[/] ({line['violations']})",
+        )
+        fraction, ci, vertex = (line["fraction_within"], line["fraction_ci95"],
+                                line["vertex_check"])
+        shares.add_row(
+            label, "-" if fraction is None else f"{100 * fraction:.3f}%",
+            "-" if ci is None else f"{100 * ci[0]:.2f}-{100 * ci[1]:.2f}%",
+            "-" if vertex is None else fmt(vertex["nonlinear"]),
+            "-" if vertex is None else fmt(vertex["linear"]),
+            "-" if vertex is None else ("[green]yes[/]" if vertex["ok"] else "[red]no[/]"),
+        )
+    console.print(table)
+    console.print(shares)
+    if document["ok"]:
+        console.print("Every requirement holds on every sample.")
+    else:
+        bad = [f"{r['output']}.{r['component']}" for r in document["requirements"]
+               if not r["ok"]]
+        console.print(f"[red]Some samples exceed their limit:[/] {', '.join(bad)}.")
+    over = [f"{r['output']}.{r['component']}" for r in document["requirements"]
+            if r["vertex_check"] is not None and not r["vertex_check"]["ok"]]
+    if over:
+        console.print("Note: the actual error at the linear worst-case vertex exceeds the limit "
+                      f"for {', '.join(over)}.")
+    if any(r["method"] == "rss" for r in document["requirements"]):
+        console.print("rss limits are statistical: read 'within limit' for them.")
+
+
 # ---------------------------------------------------------------------------- errors
 
 

@@ -152,15 +152,17 @@ class ErrorModel:
         self.rows: tuple[Row, ...] = tuple(rows)
         self.components: tuple[Component, ...] = tuple(components)
         jacobian = ca.vertcat(*blocks) if blocks else ca.SX(len(rows), 0)
+        self._jacobian_sx = jacobian
         #: CasADi SX function x (n,) -> vec(J) (rows * toleranced, column-major).
-        self.jacobian_function = ca.Function("jacobian", [x], [ca.vec(jacobian)])
+        self.jacobian_function = ca.Function("jacobian", [x], [ca.densify(ca.vec(jacobian))])
         ends = [ca.vec(transform_of(c)) for c in sorted({c for o in problem.outputs
                                                           for c in o.chains})]
         self.chain_names: tuple[str, ...] = tuple(sorted({c for o in problem.outputs
                                                           for c in o.chains}))
         #: CasADi SX function x (n,) -> stacked vec(T) of every output chain's end (16 each).
-        self.kinematics_function = ca.Function("kinematics", [x], [ca.vertcat(*ends)])
+        self.kinematics_function = ca.Function("kinematics", [x], [ca.densify(ca.vertcat(*ends))])
         self._mapped: dict[tuple[str, int], Any] = {}
+        self._jitted: dict[str, Any] = {}
 
     @staticmethod
     def _output_rows(ca: Any, kind: str, chains: Sequence[str], transform_of: Any,
@@ -202,27 +204,65 @@ class ErrorModel:
     def n_toleranced(self) -> int:
         return len(self.toleranced)
 
+    def _compiled(self, which: str) -> Any:
+        """The function to evaluate: JIT-compiled C when a compiler is there, else CasADi's VM.
+
+        Compiling costs ~0.2 s once per model and makes evaluation ~5x faster; set
+        ``TOLALLOC_JIT=0`` to use the virtual machine only.
+        """
+        function = self.jacobian_function if which == "jacobian" else self.kinematics_function
+        if which in self._jitted:
+            return self._jitted[which]
+        compiled = function
+        if _jit_enabled():
+            import casadi as ca
+
+            try:
+                x = ca.SX.sym("x", function.size1_in(0))
+                compiled = ca.Function(
+                    f"{which}_jit", [x], [function(x)],
+                    {"jit": True, "compiler": "shell", "jit_cleanup": False,
+                     "jit_temp_suffix": True, "jit_name": which,
+                     "jit_options": {"flags": ["-O2"], "verbose": False, "cleanup": False,
+                                     "directory": _jit_directory()}},
+                )
+            except Exception:  # no working compiler: the VM gives the same numbers
+                compiled = function
+        self._jitted[which] = compiled
+        return compiled
+
     def _map(self, which: str, size: int) -> Any:
         key = (which, size)
         if key not in self._mapped:
-            function = self.jacobian_function if which == "jacobian" else self.kinematics_function
-            self._mapped[key] = function.map(size)
+            self._mapped[key] = self._compiled(which).map(size)
         return self._mapped[key]
 
     def _evaluate(self, which: str, points: NDArray[np.float64], width: int) -> NDArray:
-        points = np.atleast_2d(np.asarray(points, dtype=float))
+        """Evaluate a mapped function, writing straight into a numpy buffer.
+
+        CasADi's column-major (n, N) input is numpy's C-order (N, n), so the pose array and the
+        result array are handed over as raw buffers: no conversion through DM.
+        """
+        points = np.ascontiguousarray(np.atleast_2d(np.asarray(points, dtype=float)))
         count = points.shape[0]
         out = np.empty((count, width))
-        if count == 0:
+        if count == 0 or width == 0:
             return out
-        size = min(CHUNK, count)
-        mapped = self._map(which, size)
+        # Map sizes are powers of two, so that a handful of mapped functions serve every call.
+        size = min(CHUNK, max(64, 1 << (count - 1).bit_length()))
+        buffer, call = self._map(which, size).buffer()
+        inputs = np.empty((size, points.shape[1]))
+        results = np.empty((size, width))
+        buffer.set_arg(0, memoryview(inputs.reshape(-1)))
+        buffer.set_res(0, memoryview(results.reshape(-1)))
         for start in range(0, count, size):
             block = points[start : start + size]
             filled = block.shape[0]
-            if filled < size:  # pad the last chunk to the mapped size
-                block = np.vstack([block, np.repeat(block[-1:], size - filled, axis=0)])
-            out[start : start + filled] = np.asarray(mapped(block.T)).T[:filled]
+            inputs[:filled] = block
+            if filled < size:  # pad the last chunk with a valid pose
+                inputs[filled:] = block[-1]
+            call()
+            out[start : start + filled] = results[:filled]
         return out
 
     def jacobian(self, points: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -247,6 +287,43 @@ class ErrorModel:
         return flat.reshape(-1, len(self.chain_names), 4, 4).transpose(0, 1, 3, 2)
 
     @cached_property
+    def row_dependencies(self) -> tuple[tuple[int, ...], ...]:
+        """For each row, the positions (in ``motion``) of the motion variables it depends on.
+
+        A component's worst case only varies with these, so the workspace search of a
+        component runs over their sub-box (e.g. a point's sensitivities do not depend on the
+        lead screws that merely translate it).
+        """
+        import casadi as ca
+
+        out = []
+        for r in range(self.n_rows):
+            row = self._jacobian_sx[r, :]
+            out.append(tuple(k for k, i in enumerate(self.motion)
+                             if row.nnz() and ca.depends_on(row, self._x[i])))
+        return tuple(out)
+
+    @cached_property
+    def _column_structure(self) -> NDArray[np.bool_]:
+        """(rows, toleranced): True where a sensitivity is not structurally zero."""
+        sparsity = self._jacobian_sx.sparsity()
+        structure = np.zeros((self.n_rows, self.n_toleranced), dtype=bool)
+        rows, columns = sparsity.get_triplet()
+        structure[np.asarray(rows, dtype=int), np.asarray(columns, dtype=int)] = True
+        return structure
+
+    def component_columns(self, component: Component) -> NDArray[np.intp]:
+        """Toleranced parameters (column indices) that can affect a component at all."""
+        return np.flatnonzero(self._column_structure[list(component.rows)].any(axis=0))
+
+    def component_dependencies(self, component: Component) -> tuple[int, ...]:
+        """Positions (in ``motion``) of the motion variables a component depends on."""
+        found = set()
+        for r in component.rows:
+            found.update(self.row_dependencies[r])
+        return tuple(sorted(found))
+
+    @cached_property
     def unit_scale(self) -> NDArray[np.float64]:
         """Factor turning the internal Jacobian into file units, shape (n_rows, n_toleranced).
 
@@ -264,6 +341,34 @@ class ErrorModel:
     @property
     def motion_names(self) -> tuple[str, ...]:
         return tuple(self.parameter_names[i] for i in self.motion)
+
+
+_JIT_DIRECTORY: list[str] = []
+
+
+def _jit_directory() -> str:
+    """A private temporary directory for the generated C code, removed at exit.
+
+    CasADi would otherwise write its sources and objects into the working directory.
+    """
+    if not _JIT_DIRECTORY:
+        import atexit
+        import shutil
+        import tempfile
+
+        path = tempfile.mkdtemp(prefix="tolalloc-jit-")
+        atexit.register(shutil.rmtree, path, ignore_errors=True)
+        _JIT_DIRECTORY.append(path)
+    return _JIT_DIRECTORY[0] + "/"
+
+
+def _jit_enabled() -> bool:
+    import os
+    import shutil
+
+    if os.environ.get("TOLALLOC_JIT", "1").strip().lower() in ("0", "no", "false", "off"):
+        return False
+    return shutil.which(os.environ.get("CC", "gcc")) is not None or shutil.which("cc") is not None
 
 
 def nominal_vector(problem: Problem) -> NDArray[np.float64]:

@@ -37,17 +37,25 @@ __all__ = [
 # Every pose is first divided by its largest generator length, so all tolerances below are
 # relative to the generator scale (``max_j |g_j| = 1``) and the results are scale invariant.
 #
-# Pairs with |g_a x g_b| <= _PARALLEL are treated as parallel: they define no corner.  Above
-# it the computed corner direction p = c / |c| carries a rounding error of about
-# eps_machine / |c| <= 2e-9 rad, so a dot product p . g_j carries an error below ~2e-9 |g_j|.
-_PARALLEL = 1e-7
-# A circle j "passes through" the corner p when |p . g_j| <= _TIE.  The threshold sits above
-# the rounding noise just estimated, so exact ties (coplanar generators, computed in floating
-# point) are always recognised.  A genuine near-tie merged by it can only hide cells of angular
-# size ~_TIE around p; by the Lipschitz continuity of w -> sum_j |w . g_j| (constant
-# sum_j |g_j|) this costs at most ~_TIE * sum_j |g_j| in the result, and the final ascent
-# usually recovers even that.
-_TIE = 1e-8
+# The cross product c = g_a x g_b of two such generators is computed with an absolute error
+# of at most ~1e-15, so its direction p = c / |c| is off by up to ~1e-15 / |c| rad and a dot
+# product p . g_j (or u . g_j along circle a) by that much times |g_j| <= 1.
+#
+# Pairs with |c| <= _PARALLEL are treated as parallel (no corner): above rounding noise for
+# generators parallel by construction (|c| ~ 1e-16), while a genuine pair of angle below it
+# only bounds sliver cells of that width, worth at most _PARALLEL * sum_j |g_j| in the result.
+_PARALLEL = 1e-12
+# At the corner of pair (a, b), circle j "passes through" p when
+# |p . g_j| <= _TIE + _NOISE / |c|: the second term is ~20x the rounding error just estimated,
+# so exact ties (coplanar generators computed in floating point) are always recognised; the
+# first covers the rounding of the dot product itself.  A genuine near-tie merged by it only
+# hides cells of that angular size around p, whose other corners are normally enumerated
+# elsewhere; by the Lipschitz continuity of w -> sum_j |w . g_j| (constant sum_j |g_j|) the
+# result can lose at most ~(tie tolerance) * sum_j |g_j|, and the final ascent recovers even
+# that in practice.  Every candidate is a genuine vertex whatever the tolerances, so the
+# result is never above the truth.
+_TIE = 1e-11
+_NOISE = 2e-14
 # In the ascent w <- v / |v|, s_j <- sign(w . g_j), a product |w . g_j| <= _ASCENT_TIE is a
 # tie and keeps the previous sign (w is a unit vector, so the rounding noise is ~1e-16).  The
 # ascent never decreases |v| whatever this threshold is: flipping only the signs of strictly
@@ -111,7 +119,7 @@ def zonotope_max_norm(generators: ArrayLike) -> ZonotopeMax:
     vertices selected by each generator direction (exact for rank <= 1), and polishes the
     best candidate with a few monotone ascent steps.  Every candidate is a vertex of the
     zonotope, so the result is never above the truth, and the enumeration visits every cell,
-    so it is never below it (up to the tie tolerance ``_TIE`` relative to the generator scale).
+    so it is never below it (up to the tie tolerances, relative to the generator scale).
 
     Parameters
     ----------
@@ -226,6 +234,11 @@ def _sign_or(
     return np.where(np.abs(x) > tol, np.sign(x), fallback)
 
 
+def _tied_sign(x: NDArray[np.float64], tol: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``sign(x)`` where ``|x| > tol``, else 0 (``tol`` broadcast against ``x``)."""
+    return (x > tol).astype(np.float64) - (x < -tol)
+
+
 def _sq_length(signs: NDArray[np.float64], g: NDArray[np.float64]) -> NDArray[np.float64]:
     """Vertices ``signs @ g`` ``(B, S, 3)`` and their squared lengths ``(B, S)``."""
     v = signs @ g
@@ -239,7 +252,8 @@ def _pair_candidates(
 
     The sign of generator ``j`` in the sector ``(s_a, s_b)`` at ``p`` is
 
-    * ``sign(p . g_j)`` if ``|p . g_j| > _TIE`` (circle ``j`` does not pass through ``p``);
+    * ``sign(p . g_j)`` if ``|p . g_j|`` exceeds the tie tolerance (circle ``j`` does not pass
+      through ``p``; see ``_TIE`` and ``_NOISE``);
     * else ``sign(u0 . g_j)`` with ``u0 = sigma (p x g_a)``, ``sigma = s_b sign((p x g_a) . g_b)``:
       ``u0`` points along circle ``a`` into the side ``s_b`` of circle ``b``, so this picks
       the cell adjacent to circle ``a`` inside the sector.  Since
@@ -274,12 +288,16 @@ def _pair_candidates(
     gt = np.swapaxes(g, -1, -2)  # (B, 3, n)
     dot_p = p @ gt  # (B, P, n)
     dot_u = u @ gt
-    tie1 = np.abs(dot_p) <= _TIE
-    tie2 = tie1 & (np.abs(dot_u) <= _TIE)
-    t_part = np.where(tie1, 0.0, np.sign(dot_p))
-    f_part = np.where(tie1 & ~tie2, np.sign(dot_u), 0.0)
+    tie = (_TIE + _NOISE / np.where(valid, cn, 1.0))[..., None]  # (B, P, 1)
+    # Signs with ties -> 0, by arithmetic on the comparisons: np.where on these large arrays
+    # with unpredictable masks is several times slower.
+    t_part = _tied_sign(dot_p, tie)
+    tie1 = t_part == 0.0
+    u_sign = _tied_sign(dot_u, tie)
+    f_part = u_sign * tie1
+    tie2 = tie1 & (u_sign == 0.0)
     along_a = _sign_or(g @ gt, 1.0, 0.0)[:, ia]  # sign(g_a . g_j), (B, P, n)
-    h_part = np.where(tie2, along_a, 0.0)
+    h_part = along_a * tie2
     # Generators a and b themselves lie on their circles by construction; do not leave their
     # classification to rounding.
     q = np.arange(ia.size)

@@ -1,0 +1,382 @@
+"""Studies (spec §3, `tolalloc study`): expansion, stable ids, validation, resume, backends.
+
+Independent references: the contract /work/shared/spec/problem-format.md §3 (study files, the
+journal's one JSON object a line per finished case) and §4 (exit codes); the answer of every
+case is compared with `allocate` run directly on a problem file written with the case's values
+substituted textually (not through `set_dotted`).
+
+The cases are a small planar arm (two links, two joints, scalar requirements on the tip's x and
+y: cheap to allocate), swept over the y limit and the joints' bearing span; one limit cannot be
+reached (infeasible) and one span is invalid (negative), so that failures are exercised in the
+same runs.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from tolalloc.cli import app
+from tolalloc.errors import ProblemError
+from tolalloc.problem import loads_problem
+from tolalloc.studies import (
+    case_id,
+    expand,
+    load_study,
+    parse_study,
+    read_journal,
+    run_study,
+)
+
+ARM = """\
+[problem]
+name = "planar arm (study tests)"
+
+[parameters]
+l1 = { value = 100, tolerance = "length" }
+l2 = { value = 80, tolerance = "length" }
+q1 = { value = 10, range = [-30, 30], tolerance = "joint" }
+q2 = { value = 20, range = [0, 60], tolerance = "joint" }
+
+[tolerances.length]
+kind = "iso286"
+grades = ["IT5", "IT6", "IT7", "IT8", "IT9"]
+baseline = "IT7"
+cost = { IT5 = 6.5, IT6 = 4.1, IT7 = 2.6, IT8 = 1.6, IT9 = 1.0 }
+
+[tolerances.joint]
+kind = "iso492"
+classes = ["normal", "6", "5", "4", "2"]
+size = 15
+span = @SPAN@
+baseline = "5"
+cost = { normal = 1.0, "6" = 1.5, "5" = 2.5, "4" = 4.0, "2" = 10.0 }
+
+[chains]
+T = "rz(q1) tx(l1) rz(q2) tx(l2)"
+
+[outputs]
+tip = { point = "T" }
+
+[[requirements]]
+output = "tip"
+component = "x"
+limit = 0.1
+
+[[requirements]]
+output = "tip"
+component = "y"
+limit = @LIMIT@
+
+[workspace]
+grid = 4
+"""
+LIMIT_KEY, SPAN_KEY = "requirements.tip.y.limit", "tolerances.joint.span"
+LIMITS = [0.001, 0.05, 0.1, 0.2]  # mm; 0.001 mm cannot be reached: infeasible
+SPANS = [20, 40, -5]  # mm; -5 mm is not a valid span: error
+TOTAL = len(LIMITS) * len(SPANS)
+
+
+def base_text() -> str:
+    return case_problem_text(0.1, 30)
+
+
+def case_problem_text(limit: float, span: float) -> str:
+    """The problem file of one case, written by hand (textual substitution)."""
+    return ARM.replace("@LIMIT@", repr(limit)).replace("@SPAN@", repr(span))
+
+
+def write_study(directory: Path, *, limits=LIMITS, spans=SPANS, name: str = "small",
+                combine: str = "product", extra: str = "") -> Path:
+    directory.mkdir(parents=True, exist_ok=True)
+    (directory / "arm.toml").write_text(base_text(), encoding="utf-8")
+    path = directory / f"{name}.toml"
+    path.write_text(
+        f'problem = "arm.toml"\nmode = "exact"\ncombine = "{combine}"\n{extra}\n'
+        f'[[sweep]]\nkey = "{LIMIT_KEY}"\nvalues = {json.dumps(limits)}\n\n'
+        f'[[sweep]]\nkey = "{SPAN_KEY}"\nvalues = {json.dumps(spans)}\n',
+        encoding="utf-8")
+    return path
+
+
+def digest(records) -> dict[str, tuple]:
+    """What must agree between runs: status, cost and every parameter's choice."""
+    out = {}
+    for record in records:
+        cost = record["total_cost"]
+        choices = tuple(sorted((name, p["choice"]) for name, p in record["parameters"].items()))
+        out[record["case"]] = (record["status"], None if cost is None else round(cost, 9),
+                               choices)
+    return out
+
+
+def journal_lines(path: Path) -> list[str]:
+    data = path.read_bytes()
+    assert data == b"" or data.endswith(b"\n"), "torn last line"
+    return data.decode().splitlines()
+
+
+@pytest.fixture(scope="module")
+def study_dir(tmp_path_factory) -> Path:
+    return tmp_path_factory.mktemp("study")
+
+
+@pytest.fixture(scope="module")
+def reference(study_dir):
+    """One uninterrupted run on two local worker processes."""
+    path = write_study(study_dir)
+    result = run_study(load_study(path), jobs=2, out=study_dir / "reference")
+    return result
+
+
+# --------------------------------------------------------------------------- expansion and ids
+
+
+def test_product_expansion_order_and_count(tmp_path):
+    study = load_study(write_study(tmp_path))
+    cases = study.cases()
+    assert len(cases) == TOTAL
+    # The last sweep varies fastest.
+    assert [tuple(c.values.values()) for c in cases[:4]] == [
+        (0.001, 20), (0.001, 40), (0.001, -5), (0.05, 20)]
+    assert [c.index for c in cases] == list(range(TOTAL))
+    assert len({c.id for c in cases}) == TOTAL
+
+
+def test_zip_expansion(tmp_path):
+    study = load_study(write_study(tmp_path, limits=[0.05, 0.1], spans=[20, 40],
+                                   combine="zip"))
+    assert [tuple(c.values.values()) for c in study.cases()] == [(0.05, 20), (0.1, 40)]
+
+
+def test_case_ids_are_stable_and_independent_of_sweep_order(tmp_path):
+    values = {"requirements.axis.limit": 0.02, "tolerances.joint.span": 20}
+    # Pinned: a re-run (any process, any later version) must recognise this case.
+    assert case_id(values) == "f8a0e2ee86ce"
+    assert case_id(dict(reversed(list(values.items())))) == case_id(values)
+    assert case_id({"requirements.axis.limit": 0.02, "tolerances.joint.span": 20.0}) == \
+        case_id(values)
+    assert case_id({"requirements.axis.limit": 0.02, "tolerances.joint.span": 30}) != \
+        case_id(values)
+    study = load_study(write_study(tmp_path))
+    swapped = expand(tuple(reversed(study.sweeps)))
+    assert {c.id for c in swapped} == {c.id for c in study.cases()}
+    # Same ids in a fresh interpreter.
+    code = ("from tolalloc.studies import case_id; print(case_id({'tolerances.joint.span': 20, "
+            "'requirements.axis.limit': 0.02}))")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    assert run.stdout.strip() == "f8a0e2ee86ce"
+
+
+# --------------------------------------------------------------------------- invalid studies
+
+
+BAD_STUDIES = [
+    # (body after `problem = ...`, text the message must contain)
+    ('[[sweep]]\nkey = "tolerances.joint.spam"\nvalues = [20]\n',
+     ["sweep[0].key", "tolerances.joint.spam", "tolerances.joint.span"]),
+    ('[[sweep]]\nkey = "workspace.grid"\nvalues = [3]\n[[sweep]]\n'
+     'key = "requirements.tpi.y.limit"\nvalues = [0.02]\n',
+     ["sweep[1].key", "requirements.tpi.y.limit", "requirements.tip.y.limit"]),
+    ('[[sweep]]\nkey = "parametres.la.value"\nvalues = [90]\n',
+     ["sweep[0].key", "parametres.la.value", "parameters"]),
+    ('[[sweep]]\nkey = "tolerances.joint.span.x"\nvalues = [1]\n', ["sweep[0].key"]),
+    ('[[sweeps]]\nkey = "workspace.grid"\nvalues = [3]\n', ["sweeps", "did you mean 'sweep'"]),
+    ('[[sweep]]\nkey = "workspace.grid"\nvalus = [3]\n', ["sweep[0].valus", "values"]),
+    ('[[sweep]]\nkey = "workspace.grid"\nvalues = []\n', ["sweep[0].values", "non-empty"]),
+    ('[[sweep]]\nkey = "workspace.grid"\nvalues = [3, 3]\n', ["sweep[0].values", "repeats"]),
+    ('[[sweep]]\nkey = "workspace.grid"\nvalues = [3]\n[[sweep]]\nkey = "workspace.grid"\n'
+     'values = [4]\n', ["sweep[1].key", "twice"]),
+    ('combine = "zip"\n[[sweep]]\nkey = "workspace.grid"\nvalues = [3, 4]\n[[sweep]]\n'
+     'key = "tolerances.joint.span"\nvalues = [20]\n', ["sweep[1].values", "equal length"]),
+    ('combine = "cartesian"\n[[sweep]]\nkey = "workspace.grid"\nvalues = [3]\n', ["combine"]),
+    ('mode = "fast"\n[[sweep]]\nkey = "workspace.grid"\nvalues = [3]\n', ["mode", "exact"]),
+    ('', ["sweep", "at least one"]),
+]
+
+
+@pytest.mark.parametrize(("body", "expected"), BAD_STUDIES)
+def test_invalid_study_exits_2_naming_the_key(tmp_path, body, expected):
+    (tmp_path / "arm.toml").write_text(base_text(), encoding="utf-8")
+    path = tmp_path / "bad.toml"
+    path.write_text('problem = "arm.toml"\n' + body, encoding="utf-8")
+    with pytest.raises(ProblemError) as caught:
+        load_study(path)
+    for text in expected:
+        assert text in str(caught.value)
+    result = CliRunner().invoke(app, ["study", str(path), "--out", str(tmp_path / "out")])
+    assert result.exit_code == 2, result.output
+    assert "Traceback" not in result.output
+    flat = " ".join(result.output.split())
+    for text in expected:
+        assert text in flat
+    assert not (tmp_path / "out" / "results.jsonl").exists()  # nothing ran
+
+
+def test_missing_problem_file_is_invalid(tmp_path):
+    with pytest.raises(ProblemError, match="problem"):
+        parse_study({"problem": "nope.toml", "sweep": [{"key": "workspace.grid",
+                                                        "values": [3]}]},
+                    source=str(tmp_path / "s.toml"))
+
+
+# --------------------------------------------------------------------------- the journal
+
+
+def test_torn_last_line_is_dropped_and_truncated(tmp_path):
+    path = tmp_path / "results.jsonl"
+    good = [json.dumps({"case": f"c{i}", "status": "optimal"}) + "\n" for i in range(2)]
+    path.write_bytes("".join(good).encode() + b'{"case": "c2", "stat')
+    records = read_journal(path)
+    assert list(records) == ["c0", "c1"]
+    assert path.read_bytes() == "".join(good).encode()
+
+
+def test_duplicate_and_unreadable_lines_are_compacted(tmp_path):
+    path = tmp_path / "results.jsonl"
+    lines = [json.dumps({"case": "a", "n": 1}), "not json", json.dumps({"case": "b"}),
+             json.dumps({"case": "a", "n": 2})]
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    records = read_journal(path)
+    assert list(records) == ["a", "b"] and records["a"]["n"] == 1
+    assert [json.loads(line)["case"] for line in journal_lines(path)] == ["a", "b"]
+
+
+# --------------------------------------------------------------------------- running
+
+
+def test_reference_run_records_every_case_once(reference):
+    document = reference.to_dict()
+    assert document["cases"] == document["done"] == TOTAL
+    lines = journal_lines(reference.out / "results.jsonl")
+    assert len(lines) == TOTAL
+    records = [json.loads(line) for line in lines]
+    assert sorted(r["case"] for r in records) == sorted(c.id for c in reference.cases)
+    by_values = {(r["values"][LIMIT_KEY], r["values"][SPAN_KEY]): r for r in records}
+    for key in ("case", "values", "status", "total_cost", "parameters", "requirements",
+                "error", "seconds"):
+        assert all(key in r for r in records)
+    # The invalid span is that case's error, the unreachable limit its infeasibility.
+    for limit in LIMITS:
+        bad = by_values[limit, -5]
+        assert bad["status"] == "error" and "span" in bad["error"]
+    for span in (20, 40):
+        assert by_values[0.001, span]["status"] == "infeasible"
+        for limit in LIMITS[1:]:
+            assert by_values[limit, span]["status"] == "optimal"
+    assert document["failed"] == len(LIMITS) + 2
+    for name in ("results.csv", "summary.md", "pareto.png", "heatmap.png"):
+        assert (reference.out / name).stat().st_size > 0
+    header = (reference.out / "results.csv").read_text().splitlines()[0].split(",")
+    assert header[:5] == ["case", LIMIT_KEY, SPAN_KEY, "status", "total_cost"]
+    assert "l1.choice" in header and "q2.tolerance" in header and "tip.y.worst_case" in header
+    assert "pareto.png" in (reference.out / "summary.md").read_text()
+
+
+def test_rerun_skips_finished_cases(reference):
+    again = run_study(reference.study, jobs=1, out=reference.out)
+    assert again.skipped == TOTAL and again.ran == 0
+    assert len(journal_lines(reference.out / "results.jsonl")) == TOTAL
+
+
+def test_every_case_equals_allocate_on_its_problem_file(reference, tmp_path):
+    from tolalloc.allocation import allocate
+    from tolalloc.errors import InfeasibleError
+
+    records = {(r["values"][LIMIT_KEY], r["values"][SPAN_KEY]): r for r in reference.ordered()}
+    for (limit, span), record in records.items():
+        path = tmp_path / f"case_{record['case']}.toml"
+        path.write_text(case_problem_text(limit, span), encoding="utf-8")
+        try:
+            problem = loads_problem(path.read_text(), source=str(path))
+        except ProblemError:
+            assert record["status"] == "error"
+            continue
+        try:
+            direct = allocate(problem, mode="exact").to_dict()
+        except InfeasibleError:
+            assert record["status"] == "infeasible"
+            continue
+        assert record["status"] == "optimal"
+        assert record["total_cost"] == pytest.approx(direct["total_cost"], rel=1e-9)
+        assert {n: p["choice"] for n, p in record["parameters"].items()} == \
+            {n: p["choice"] for n, p in direct["parameters"].items()}
+        for ours, theirs in zip(record["requirements"], direct["requirements"], strict=True):
+            assert ours["worst_case"] == pytest.approx(theirs["worst_case"], rel=1e-6)
+
+
+def test_dask_cluster_gives_the_same_results(reference, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                                  dashboard_address=None) as cluster:
+        result = run_study(reference.study, scheduler=cluster.scheduler_address,
+                           out=tmp_path / "dask")
+    assert result.to_dict()["backend"] == "dask"
+    assert len(journal_lines(tmp_path / "dask" / "results.jsonl")) == TOTAL
+    assert digest(result.ordered()) == digest(reference.ordered())
+
+
+def test_killed_run_resumes_to_the_same_results(reference, study_dir):
+    out = study_dir / "killed"
+    command = [sys.executable, "-m", "tolalloc.cli", "study", str(reference.study.source),
+               "--jobs", "1", "--out", str(out), "--json"]
+    journal = out / "results.jsonl"
+    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 60
+    lines = 0
+    try:
+        while time.monotonic() < deadline and process.poll() is None:
+            if journal.exists():
+                lines = journal.read_bytes().count(b"\n")
+                if lines >= 3:
+                    break
+            time.sleep(0.01)
+        assert process.poll() is None, "the study finished before it could be killed"
+        os.kill(process.pid, signal.SIGKILL)
+    finally:
+        process.wait(30)
+    done = journal.read_bytes().count(b"\n")
+    assert 1 <= done < TOTAL, done
+    resumed = subprocess.run(command, capture_output=True, text=True, timeout=120)
+    assert resumed.returncode == 0, resumed.stderr
+    document = json.loads(resumed.stdout)
+    assert document["cases"] == document["done"] == TOTAL
+    assert document["skipped"] >= done and document["ran"] == TOTAL - document["skipped"]
+    lines_after = journal_lines(journal)
+    ids = [json.loads(line)["case"] for line in lines_after]
+    assert len(ids) == len(set(ids)) == TOTAL
+    assert digest(json.loads(line) for line in lines_after) == digest(reference.ordered())
+
+
+def test_study_json_output_and_cli_exit_0_with_failures(reference):
+    result = CliRunner().invoke(app, ["study", reference.study.source, "--out",
+                                      str(reference.out), "--json"])
+    assert result.exit_code == 0, result.output
+    document = json.loads(result.stdout)
+    assert {k: document[k] for k in ("cases", "done", "failed", "out")} == {
+        "cases": TOTAL, "done": TOTAL, "failed": len(LIMITS) + 2, "out": str(reference.out)}
+    table = CliRunner().invoke(app, ["study", reference.study.source, "--out",
+                                     str(reference.out)])
+    assert table.exit_code == 0 and "infeasible" in table.stdout
+
+
+def test_resuming_with_another_problem_or_mode_is_refused(tmp_path):
+    out = tmp_path / "out"
+    path = write_study(tmp_path / "s1", limits=[0.02], spans=[-5], name="one")
+    run_study(load_study(path), jobs=1, out=out)
+    run_study(load_study(path), jobs=1, out=out)  # the same study resumes
+    relaxed = tmp_path / "s1" / "relaxed.toml"
+    relaxed.write_text(path.read_text().replace('mode = "exact"', 'mode = "relaxed"'),
+                       encoding="utf-8")
+    with pytest.raises(ProblemError, match="another problem or mode"):
+        run_study(load_study(relaxed), jobs=1, out=out)

@@ -1,0 +1,926 @@
+"""Proven worst cases over a continuous workspace by branch and bound.
+
+The worst case of an error component at a pose ``x`` is, for tolerances ``t >= 0`` and the
+sensitivity matrix ``J(x)`` (rows: error components, columns: toleranced parameters),
+
+* scalar component ``r``:  ``f_r(x) = sum_j |J_rj(x)| t_j``;
+* vector component (rows ``r1, r2, r3``, e.g. a point's position error):
+  ``g(x) = max_{s in [-1, 1]^n} |sum_j s_j t_j J_j(x)|`` with ``J_j`` the 3-vector of column
+  ``j``, the largest length of a zonotope.
+
+:func:`scalar_worst_case_bounds` and :func:`vector_worst_case_bounds` turn interval enclosures
+of ``J`` over boxes (:class:`tolalloc.intervals.IntervalFunction`) into proven upper bounds of
+``f_r`` and ``g`` over each box; :func:`certified_maximum` (one objective) and
+:func:`certified_maxima` (several objectives sharing one box tree and one interval evaluation
+per batch) refine the motion box until the largest bound is within tolerance of the best value
+found at box midpoints.
+
+What is proven
+--------------
+``bound`` is the largest upper bound over the leaves of a partition of the motion box (boxes
+discarded early included), so ``max_x objective(x) <= bound`` whenever ``interval_bound`` is a
+valid enclosure, whatever the incumbent, the tolerances or the iteration limit.  The incumbent
+``best_value`` is a value ``point_value`` returned (or the caller's), so when ``point_value`` is
+exact (or a lower bound attained at the point) ``best_value <= max_x objective(x)``, and
+``converged`` means ``bound - best_value <= tol``.  Upper bounds are rounded up: every floating
+point error is covered by an explicit relative inflation that exceeds the standard bound
+``gamma_k = k u / (1 - k u)`` of the sums and products involved.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = [
+    "CertifiedMaximum",
+    "certified_maxima",
+    "certified_maximum",
+    "direction_grid",
+    "scalar_worst_case_bounds",
+    "vector_worst_case_bounds",
+]
+
+_EPS = float(np.finfo(np.float64).eps)
+#: Absolute slack [objective unit] added to non-zero bounds: covers underflow of products.
+_TINY = 1e-300
+#: Safety margin on the cosine of the covering angle of the direction grid: far above the
+#: rounding of the computed facet distances (~1e-16) and of the grid vectors' lengths.
+_COS_MARGIN = 1e-12
+#: Working memory per chunk of the direction-grid products [float64 elements]; small enough to
+#: stay in cache (fresh large arrays are much slower to fill than reused small ones).
+_CHUNK_ELEMENTS = 150_000
+
+FloatArray = NDArray[np.float64]
+
+
+# --- worst-case bounds over boxes -----------------------------------------------------------------
+
+
+def _jacobian_boxes(
+    J_lower: ArrayLike, J_upper: ArrayLike, n_tol: int
+) -> tuple[FloatArray, FloatArray]:
+    """``J`` enclosures as ``(N, rows, n_tol)`` arrays (2-D inputs are casadi ``vec(J)``)."""
+    lo = np.asarray(J_lower, dtype=np.float64)
+    hi = np.asarray(J_upper, dtype=np.float64)
+    if lo.shape != hi.shape:
+        raise ValueError(f"J_lower and J_upper shapes differ: {lo.shape} vs {hi.shape}")
+    if lo.ndim == 2:
+        if n_tol == 0 or lo.shape[1] % n_tol:
+            raise ValueError(
+                f"a 2-D J of {lo.shape[1]} entries per box is not vec(J) of {n_tol} columns"
+            )
+        rows = lo.shape[1] // n_tol
+        # casadi vec is column-major: entry j * rows + r is J[r, j].
+        lo = lo.reshape(lo.shape[0], n_tol, rows).transpose(0, 2, 1)
+        hi = hi.reshape(hi.shape[0], n_tol, rows).transpose(0, 2, 1)
+    elif lo.ndim != 3 or lo.shape[2] != n_tol:
+        raise ValueError(
+            f"J must have shape (N, rows, {n_tol}) or (N, rows * {n_tol}), got {lo.shape}"
+        )
+    # NaN end points carry no information.
+    lo = np.where(np.isnan(lo), -np.inf, lo)
+    hi = np.where(np.isnan(hi), np.inf, hi)
+    return lo, hi
+
+
+def _tolerances(t: ArrayLike) -> FloatArray:
+    tt = np.asarray(t, dtype=np.float64).reshape(-1)
+    if not np.all(np.isfinite(tt)) or np.any(tt < 0):
+        raise ValueError("tolerances t must be finite and >= 0")
+    return tt
+
+
+def _row_indices(rows: Sequence[int] | ArrayLike, n_rows: int) -> NDArray[np.intp]:
+    idx = np.asarray(rows, dtype=np.intp).reshape(-1)
+    if np.any(idx < 0) or np.any(idx >= n_rows):
+        raise ValueError(f"rows must lie in 0..{n_rows - 1}, got {idx.tolist()}")
+    return idx
+
+
+def _any_nonzero(lo: FloatArray, hi: FloatArray, t: FloatArray) -> NDArray[np.bool_]:
+    """Per box: whether any entry with a positive tolerance is not exactly zero."""
+    nz = ((lo != 0) | (hi != 0)) & (t > 0)
+    return np.any(nz.reshape(nz.shape[0], -1), axis=1)
+
+
+def scalar_worst_case_bounds(
+    J_lower: ArrayLike, J_upper: ArrayLike, t: ArrayLike, rows: Sequence[int] | ArrayLike
+) -> FloatArray:
+    """Upper bounds of ``f_r(x) = sum_j |J_rj(x)| t_j`` over each box.
+
+    Parameters
+    ----------
+    J_lower, J_upper
+        Enclosure of ``J`` over each of ``N`` boxes [error unit / parameter unit], shape
+        ``(N, rows, n)``, or ``(N, rows * n)`` in casadi ``vec`` (column-major) order.
+    t
+        Tolerances [parameter unit], shape ``(n,)``, ``>= 0``.
+    rows
+        Indices of the scalar components, length ``R``.
+
+    Returns
+    -------
+    NDArray[np.float64]
+        ``sum_j max(|lo_rj|, |hi_rj|) t_j`` rounded up [error unit], shape ``(N, R)``; an
+        entry is exactly 0 only when every term is exactly 0, ``inf`` when an enclosure with
+        a positive tolerance is unbounded.
+    """
+    tt = _tolerances(t)
+    lo, hi = _jacobian_boxes(J_lower, J_upper, tt.size)
+    idx = _row_indices(rows, lo.shape[1])
+    lo = lo[:, idx, :]
+    hi = hi[:, idx, :]
+    mag = np.maximum(np.abs(lo), np.abs(hi))
+    with np.errstate(invalid="ignore"):
+        terms = np.where(tt > 0, mag * tt, 0.0)  # 0 * inf is 0: a zero tolerance adds nothing
+    total = terms.sum(axis=-1)
+    # n products and n - 1 additions of non-negative terms: relative error <= gamma_n; the
+    # factor (1 + (n + 3) eps) also covers its own rounding.
+    inflate = 1.0 + (tt.size + 3) * _EPS
+    nonzero = np.any(((lo != 0) | (hi != 0)) & (tt > 0), axis=-1)
+    return total * inflate + np.where(nonzero, _TINY, 0.0)
+
+
+@lru_cache(maxsize=8)
+def direction_grid(subdivisions: int = 8) -> tuple[FloatArray, float]:
+    """Unit directions covering the sphere up to sign, with a proven covering angle.
+
+    The vertices of an icosahedron whose faces are each cut into ``subdivisions^2`` triangles,
+    projected onto the unit sphere (``10 s^2 + 2`` vertices), one of each antipodal pair kept.
+
+    Covering angle: the projected mesh triangles (flat triangles through three unit vertices)
+    form a closed surface around the origin, so the ray of every unit vector ``u`` meets one of
+    them at a point ``p``.  If the triangle's plane is at distance ``h`` from the origin, its
+    circumcentre is the foot ``h m`` of the perpendicular and its circumradius is
+    ``rho = sqrt(1 - h^2)``; every point of a triangle lies within the circumradius of one of
+    its vertices ``v`` (all three vertices on the circumcircle, on the arc away from ``p``,
+    would leave ``p`` outside their hull).  Writing ``p = h m + s`` and ``v = h m + rho e``,
+    ``|p - v| <= rho`` gives ``rho s.e >= |s|^2 / 2``, hence
+    ``cos angle(u, v) = (h^2 + rho s.e) / sqrt(h^2 + |s|^2) >= h``.  So every unit vector is
+    within ``arccos(min h)`` of a vertex, and within that angle of ``w`` or ``-w`` for a kept
+    ``w``.
+
+    Parameters
+    ----------
+    subdivisions
+        Edge subdivisions of each icosahedron face, ``>= 1`` (8: 321 directions, covering
+        angle 5.45 deg; 10: 501, 4.37 deg).
+
+    Returns
+    -------
+    tuple
+        ``(W, cos_theta)``: directions [-], shape ``(K, 3)``, read-only; and a lower bound of
+        the cosine of the covering angle (``min h`` less a ``1e-12`` rounding margin).
+    """
+    nu = int(subdivisions)
+    if nu != subdivisions or nu < 1:
+        raise ValueError(f"subdivisions must be a positive integer, got {subdivisions!r}")
+    g = (1.0 + 5.0**0.5) / 2.0
+    corners = np.array(
+        [
+            [-1, g, 0], [1, g, 0], [-1, -g, 0], [1, -g, 0],
+            [0, -1, g], [0, 1, g], [0, -1, -g], [0, 1, -g],
+            [g, 0, -1], [g, 0, 1], [-g, 0, -1], [-g, 0, 1],
+        ],
+        dtype=np.float64,
+    )  # fmt: skip
+    faces = np.array(
+        [
+            [0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11],
+            [1, 5, 9], [5, 11, 4], [11, 10, 2], [10, 7, 6], [7, 1, 8],
+            [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8], [3, 8, 9],
+            [4, 9, 5], [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1],
+        ]
+    )  # fmt: skip
+    # Barycentric lattice (i, j, k = nu - i - j) of one face, and its small triangles.
+    i, j = np.meshgrid(np.arange(nu + 1), np.arange(nu + 1), indexing="ij")
+    keep = i + j <= nu
+    i, j = i[keep], j[keep]
+    local = -np.ones((nu + 1, nu + 1), dtype=np.intp)
+    local[i, j] = np.arange(i.size)
+    ti, tj = np.meshgrid(np.arange(nu), np.arange(nu), indexing="ij")
+    up = ti + tj <= nu - 1
+    down = ti + tj <= nu - 2
+    tri_up = np.stack(
+        [local[ti[up], tj[up]], local[ti[up] + 1, tj[up]], local[ti[up], tj[up] + 1]], axis=1
+    )
+    tri_down = np.stack(
+        [
+            local[ti[down] + 1, tj[down]],
+            local[ti[down] + 1, tj[down] + 1],
+            local[ti[down], tj[down] + 1],
+        ],
+        axis=1,
+    )
+    local_tris = np.concatenate([tri_up, tri_down])
+    a, b, c = corners[faces[:, 0]], corners[faces[:, 1]], corners[faces[:, 2]]
+    w = np.stack([i, j, nu - i - j], axis=1) / nu  # (P, 3) barycentric weights
+    points = np.einsum("pk,fkc->fpc", w, np.stack([a, b, c], axis=1)).reshape(-1, 3)
+    points /= np.linalg.norm(points, axis=1, keepdims=True)
+    tris = (local_tris[None, :, :] + (np.arange(len(faces)) * i.size)[:, None, None]).reshape(
+        -1, 3
+    )
+    # Merge the copies of vertices shared by neighbouring faces (distinct vertices are at
+    # least ~0.5 / nu apart, copies agree to ~1e-16).
+    key = np.round(points * 1e9).astype(np.int64)
+    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    vertices = points[first]
+    tris = inverse.reshape(-1)[tris]
+    if len(vertices) != 10 * nu * nu + 2 or len(tris) != 20 * nu * nu:
+        raise AssertionError("direction grid construction failed")  # pragma: no cover
+    va, vb, vc = vertices[tris[:, 0]], vertices[tris[:, 1]], vertices[tris[:, 2]]
+    normal = np.cross(vb - va, vc - va)
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    h = np.abs(np.einsum("ij,ij->i", normal, va))
+    cos_theta = float(h.min()) - _COS_MARGIN
+    # One of each antipodal pair (the vertex set is centrally symmetric).
+    tol = 1e-9
+    x, y, z = vertices.T
+    half = (z > tol) | ((np.abs(z) <= tol) & ((y > tol) | ((np.abs(y) <= tol) & (x > 0))))
+    directions = np.ascontiguousarray(vertices[half])
+    directions.setflags(write=False)
+    return directions, cos_theta
+
+
+def vector_worst_case_bounds(
+    J_lower: ArrayLike,
+    J_upper: ArrayLike,
+    t: ArrayLike,
+    rows3: Sequence[int] | ArrayLike,
+    *,
+    subdivisions: int = 8,
+) -> FloatArray:
+    """Upper bounds of ``g(x) = max_s |sum_j s_j t_j J_j(x)|`` over each box.
+
+    With the entry-wise midpoint ``Jc`` and radius ``R`` of the enclosure,
+    ``|sum_j s_j t_j J_j| <= max_s |sum_j s_j t_j Jc_j| + sum_j t_j |R_j|`` (``|R_j|`` the
+    length of column ``j``'s radius vector), and the first term, the largest length of the
+    midpoint zonotope, is at most ``max_{w in W} sum_j t_j |w . Jc_j| / cos(theta)`` for the
+    direction grid ``W`` of :func:`direction_grid` (the longest vector ``p`` of the zonotope has a
+    grid direction ``w`` within ``theta`` of it or of ``-p``, and the support value at ``w`` is
+    at least ``|w . p| >= |p| cos(theta)``).
+
+    Parameters
+    ----------
+    J_lower, J_upper
+        Enclosure of ``J`` over each of ``N`` boxes, shape ``(N, rows, n)`` or
+        ``(N, rows * n)`` (casadi ``vec`` order) [error unit / parameter unit].
+    t
+        Tolerances [parameter unit], shape ``(n,)``, ``>= 0``.
+    rows3
+        The three row indices of the vector component.
+    subdivisions
+        Fineness of the direction grid (see :func:`direction_grid`); 8 gives a factor
+        ``1 / cos(theta) = 1.0046`` on the midpoint term.
+
+    Returns
+    -------
+    NDArray[np.float64]
+        Upper bounds [error unit], shape ``(N,)``; 0 only when every term is exactly 0,
+        ``inf`` when an enclosure with a positive tolerance is unbounded.
+    """
+    tt = _tolerances(t)
+    lo, hi = _jacobian_boxes(J_lower, J_upper, tt.size)
+    idx = _row_indices(rows3, lo.shape[1])
+    if idx.size != 3:
+        raise ValueError(f"rows3 must hold three row indices, got {idx.tolist()}")
+    lo = lo[:, idx, :]
+    hi = hi[:, idx, :]
+    used = tt > 0
+    lo = lo[:, :, used]
+    hi = hi[:, :, used]
+    tt = tt[used]
+    n_box, n = lo.shape[0], tt.size
+    result = np.zeros(n_box)
+    if n == 0 or n_box == 0:
+        return result
+    finite = np.all(np.isfinite(lo) & np.isfinite(hi), axis=(1, 2))
+    lo = np.where(finite[:, None, None], lo, 0.0)
+    hi = np.where(finite[:, None, None], hi, 0.0)
+    mid, rad = _mid_rad(lo, hi)  # rounding of the midpoint is covered by the radius
+    # sum_j t_j |R_j|: 3-term norms (relative error < 3 eps) then n products and sums.
+    rad_term = (np.sqrt(np.einsum("bcj,bcj->bj", rad, rad)) @ tt) * (1.0 + (n + 8) * _EPS)
+    directions, cos_theta = direction_grid(subdivisions)
+    k = directions.shape[0]
+    support = np.empty(n_box)
+    chunk = max(1, _CHUNK_ELEMENTS // (k * n))
+    for start in range(0, n_box, chunk):
+        block = mid[start : start + chunk]
+        dots = np.abs(np.matmul(directions, block))  # (B, K, n)
+        support[start : start + chunk] = np.max(dots @ tt, axis=1)
+    # Rounding of the support values: the 3-term dot products err by at most
+    # gamma_3 sum_c |w_c Jc_cj| <= gamma_3 |Jc_j|_1 each, the products and the n-term sum by
+    # gamma_(n+1) of the exact terms; a total of (n + 4) eps sum_j t_j |Jc_j|_1 bounds both.
+    scale = np.abs(mid).sum(axis=1) @ tt
+    err = 4.0 * (n + 4) * _EPS * scale
+    total = (support + err) / cos_theta + rad_term
+    result = total * (1.0 + 8 * _EPS) + np.where(_any_nonzero(lo, hi, tt), _TINY, 0.0)
+    return np.where(finite, result, np.inf)
+
+
+# --- centred (mean-value) bounds ------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class CentredEnclosure:
+    """Enclosures of ``J`` over ``N`` boxes for the centred (mean-value) form.
+
+    Shapes use ``R`` rows of ``J``, ``n`` toleranced parameters and ``d`` motion variables.
+
+    Attributes
+    ----------
+    box_lower, box_upper
+        Natural enclosure of ``J`` over each box, ``(N, R, n)``.
+    centre_lower, centre_upper
+        Enclosure of ``J`` at each box centre, ``(N, R, n)``.
+    gradient_lower, gradient_upper
+        Enclosure of ``dJ/dq`` over each box, ``(N, R, n, d)``.
+    radius
+        Half widths [motion units], ``(N, d)``: each box lies in ``centre +- radius``.
+    """
+
+    box_lower: FloatArray
+    box_upper: FloatArray
+    centre_lower: FloatArray
+    centre_upper: FloatArray
+    gradient_lower: FloatArray
+    gradient_upper: FloatArray
+    radius: FloatArray
+
+
+def _mid_rad(lo: FloatArray, hi: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Midpoint and a rounded-up radius with ``[lo, hi]`` inside ``mid +- rad`` (finite input)."""
+    mid = 0.5 * lo + 0.5 * hi
+    # Rounding up by a relative 2 eps (not nextafter) keeps exact zeros at zero: subnormal
+    # radii would slow every later product down badly.  A subnormal difference is exact.
+    rad = np.maximum(hi - mid, mid - lo) * (1.0 + 2 * _EPS)
+    return np.ascontiguousarray(mid), np.ascontiguousarray(rad)
+
+
+def _up_sum(x: FloatArray, k: int) -> FloatArray:
+    """Inflate a computed sum of ``k`` non-negative rounded products to an upper bound."""
+    return x * (1.0 + (k + 4) * _EPS)
+
+
+class JacobianEnclosure:
+    """Natural and centred interval enclosures of a Jacobian over boxes of motion variables.
+
+    Parameters
+    ----------
+    function
+        ``casadi.Function`` ``q (d,) -> J`` with ``J`` of shape ``(R, n)`` or its
+        ``vec`` (column-major, ``R * n`` entries); use
+        :func:`tolalloc.intervals.restrict_inputs` first to fix the non-motion parameters.
+    n_tol
+        Number ``n`` of toleranced parameters (columns of ``J``).
+
+    Notes
+    -----
+    The centred form relies on the mean value theorem entry by entry,
+    ``J(x) in J(c) + [dJ/dq](box) (x - c)``, valid where ``J`` is Lipschitz and casadi's
+    derivative of each operation encloses its generalised derivative (true of the smooth
+    operations, ``fabs``/``sign`` and the ``fmin``/``fmax`` switches); at a singularity the
+    derivative enclosure is unbounded and the centred bounds fall back to the natural ones.
+    """
+
+    def __init__(self, function: object, n_tol: int) -> None:
+        import casadi as ca
+
+        from .intervals import IntervalFunction
+
+        if not isinstance(function, ca.Function):
+            raise TypeError(f"expected a casadi.Function, got {type(function).__name__}")
+        if not function.is_a("SXFunction"):
+            function = function.expand()
+        self.n_tol = int(n_tol)
+        m = int(function.numel_out(0))
+        if self.n_tol < 1 or m % self.n_tol:
+            raise ValueError(f"{m} Jacobian entries are not a whole number of {n_tol} columns")
+        self.n_rows = m // self.n_tol
+        self.n_motion = int(function.numel_in(0))
+        q = ca.SX.sym("q", self.n_motion)
+        entries = ca.vec(ca.densify(function(ca.reshape(q, function.size_in(0)))))
+        gradient = ca.jacobian(entries, q)
+        self._jacobian = IntervalFunction(ca.Function("jacobian_entries", [q], [entries]))
+        self._combined = IntervalFunction(
+            ca.Function("jacobian_and_gradient", [q], [ca.vertcat(entries, ca.vec(gradient))])
+        )
+
+    def _split(self, flat: FloatArray) -> FloatArray:
+        """``vec(J)`` rows ``(N, R n)`` as ``(N, R, n)``."""
+        return flat.reshape(flat.shape[0], self.n_tol, self.n_rows).transpose(0, 2, 1)
+
+    def natural(self, lower: ArrayLike, upper: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """Natural enclosure of ``J`` over boxes ``(N, d)``: two ``(N, R, n)`` arrays."""
+        lo, hi = self._jacobian(np.atleast_2d(lower), np.atleast_2d(upper))
+        return self._split(lo), self._split(hi)
+
+    def centred(self, lower: ArrayLike, upper: ArrayLike) -> CentredEnclosure:
+        """Everything the centred bounds need, for boxes ``(N, d)``."""
+        lo = np.atleast_2d(np.asarray(lower, dtype=np.float64))
+        hi = np.atleast_2d(np.asarray(upper, dtype=np.float64))
+        centre, radius = _mid_rad(lo, hi)
+        c_lo, c_hi = self._jacobian(centre, centre)
+        b_lo, b_hi = self._combined(lo, hi)
+        m, d, n_box = self.n_rows * self.n_tol, self.n_motion, lo.shape[0]
+
+        def gradient(flat: FloatArray) -> FloatArray:
+            g = flat[:, m:].reshape(n_box, d, m).transpose(0, 2, 1)  # (N, m, d)
+            return g.reshape(n_box, self.n_tol, self.n_rows, d).transpose(0, 2, 1, 3)
+
+        return CentredEnclosure(
+            box_lower=self._split(b_lo[:, :m]),
+            box_upper=self._split(b_hi[:, :m]),
+            centre_lower=self._split(c_lo),
+            centre_upper=self._split(c_hi),
+            gradient_lower=gradient(b_lo),
+            gradient_upper=gradient(b_hi),
+            radius=radius,
+        )
+
+
+def _centred_parts(
+    enc: CentredEnclosure, idx: NDArray[np.intp], used: NDArray[np.bool_]
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, NDArray[np.bool_]]:
+    """Midpoints ``a``, remainders ``E`` (entry-wise), gradient midpoints and radii."""
+    c_lo = enc.centre_lower[:, idx][:, :, used]
+    c_hi = enc.centre_upper[:, idx][:, :, used]
+    g_lo = enc.gradient_lower[:, idx][:, :, used]
+    g_hi = enc.gradient_upper[:, idx][:, :, used]
+    r = np.asarray(enc.radius, dtype=np.float64)
+    finite = np.all(np.isfinite(c_lo) & np.isfinite(c_hi), axis=(1, 2)) & np.all(
+        np.isfinite(g_lo) & np.isfinite(g_hi), axis=(1, 2, 3)
+    )
+    f3 = finite[:, None, None]
+    a, a_rad = _mid_rad(np.where(f3, c_lo, 0.0), np.where(f3, c_hi, 0.0))
+    gm, g_rad = _mid_rad(np.where(f3[..., None], g_lo, 0.0), np.where(f3[..., None], g_hi, 0.0))
+    d = r.shape[1]
+    # |J(x) - a - gm (x - c)| <= g_rad r + a_rad  (entry-wise, mean value theorem)
+    remainder = _up_sum(np.einsum("brjd,bd->brj", g_rad, r), d) + a_rad
+    remainder = _up_sum(remainder, 1)
+    return a, remainder, gm, g_rad, r, finite
+
+
+def scalar_worst_case_bounds_centred(
+    enclosure: CentredEnclosure, t: ArrayLike, rows: Sequence[int] | ArrayLike
+) -> FloatArray:
+    """Upper bounds of ``f_r`` over each box by the centred form, never above the natural ones.
+
+    With ``J_j(x) = a_j + g_j . (x - c) + e_j`` (``a`` the centre value, ``g`` the gradient
+    midpoint, ``|e_j| <= E_j`` from the gradient radius), a term whose sign cannot change on
+    the box (``|a_j| > sum_i |g_ji| r_i + E_j``) is linear in ``x``, and the sum of those is
+    maximised exactly at a corner: the bound is
+    ``sum_j t_j (|a_j| + E_j) + sum_(sign may change) t_j sum_i |g_ji| r_i
+    + sum_i r_i |sum_(fixed) t_j sign(a_j) g_ji|``.  Its excess over the true maximum shrinks
+    quadratically with the box size (the natural bound's linearly).
+
+    Parameters
+    ----------
+    enclosure
+        From :meth:`JacobianEnclosure.centred`.
+    t
+        Tolerances [parameter unit], ``(n,)``, ``>= 0``.
+    rows
+        Scalar component rows, length ``R'``.
+
+    Returns
+    -------
+    NDArray[np.float64]
+        ``min(natural, centred)`` bounds [error unit], shape ``(N, R')``.
+    """
+    tt = _tolerances(t)
+    natural = scalar_worst_case_bounds(enclosure.box_lower, enclosure.box_upper, tt, rows)
+    idx = _row_indices(rows, enclosure.box_lower.shape[1])
+    used = tt > 0
+    tu = tt[used]
+    n = tu.size
+    if n == 0:
+        return natural
+    a, e, gm, _, r, finite = _centred_parts(enclosure, idx, used)
+    d = r.shape[1]
+    lin = _up_sum(np.einsum("brjd,bd->brj", np.abs(gm), r), d)
+    fixed = np.abs(a) > _up_sum(lin + e, 2)
+    signs = np.where(fixed, np.sign(a), 0.0)
+    signed = np.einsum("brjd,brj->brd", gm, signs * tu)  # (N, R', d)
+    # rounding of the signed sums: at most gamma_(n+1) sum_j t_j |g_ji| each
+    signed_err = (n + 3) * _EPS * np.einsum("brjd,j->brd", np.abs(gm), tu)
+    corner = _up_sum(np.einsum("brd,bd->br", np.abs(signed) + signed_err, r), d)
+    base = _up_sum((np.abs(a) + e) @ tu + np.where(fixed, 0.0, lin) @ tu, 2 * n)
+    centred = _up_sum(base + corner, 2) + np.where(
+        np.any((a != 0) | (e != 0) | (gm != 0).any(-1), axis=-1), _TINY, 0.0
+    )
+    centred = np.where(finite[:, None], centred, np.inf)
+    return np.minimum(natural, centred)
+
+
+def vector_worst_case_bounds_centred(
+    enclosure: CentredEnclosure,
+    t: ArrayLike,
+    rows3: Sequence[int] | ArrayLike,
+    *,
+    subdivisions: int = 8,
+) -> FloatArray:
+    """Upper bounds of ``g`` over each box by the centred form, never above the natural ones.
+
+    For a grid direction ``w`` the support value over the box,
+    ``H(w) = max_x sum_j t_j |w . J_j(x)|``, is bounded like the scalar centred form:
+    ``w . J_j(x) = alpha_j + (w . g_j) (x - c) + w . e_j`` with ``alpha_j = w . a_j`` and
+    ``|w . e_j| <= |w| . E_j``; terms whose sign cannot change (``|alpha_j| > L_j + |w| . E_j``,
+    ``L_j = sum_i r_i |g_ji|_2``) are summed linearly and maximised at a corner, the others
+    bounded by ``|alpha_j| + L_j + |w| . E_j``.  ``H`` is the support function of the convex
+    hull of the zonotopes ``Z(x)``, symmetric, so ``max_x g(x) <= max_w H(w) / cos(theta)`` as
+    in :func:`vector_worst_case_bounds`.
+
+    Parameters
+    ----------
+    enclosure
+        From :meth:`JacobianEnclosure.centred`.
+    t
+        Tolerances [parameter unit], ``(n,)``, ``>= 0``.
+    rows3
+        The three rows of the vector component.
+    subdivisions
+        Direction grid fineness (see :func:`direction_grid`).
+
+    Returns
+    -------
+    NDArray[np.float64]
+        ``min(natural, centred)`` bounds [error unit], shape ``(N,)``.
+    """
+    tt = _tolerances(t)
+    natural = vector_worst_case_bounds(
+        enclosure.box_lower, enclosure.box_upper, tt, rows3, subdivisions=subdivisions
+    )
+    idx = _row_indices(rows3, enclosure.box_lower.shape[1])
+    if idx.size != 3:
+        raise ValueError(f"rows3 must hold three row indices, got {idx.tolist()}")
+    used = tt > 0
+    tu = tt[used]
+    n = tu.size
+    if n == 0:
+        return natural
+    a, e, gm, _, r, finite = _centred_parts(enclosure, idx, used)
+    n_box, d = r.shape
+    directions, cos_theta = direction_grid(subdivisions)
+    abs_dirs = np.abs(directions)
+    k = directions.shape[0]
+    # Direction-independent parts.
+    # L_j = sum_i r_i |g_ji|_2 >= |(w . g_j) (x - c)| for unit w (|w| <= 1 + eps).
+    reach = np.einsum("bjd,bd->bj", np.sqrt(np.einsum("bcjd,bcjd->bjd", gm, gm)), r)
+    reach = _up_sum(reach, d + 4)
+    alpha_err = 4.0 * _EPS * np.abs(a).sum(axis=1)  # >= rounding of w . a_j, (N, n)
+    threshold_base = _up_sum(reach, 4) + alpha_err  # (N, n)
+    # sum_j t_j (|w| . E_j) = |w| . (sum_j t_j E_j), and sum_j t_j alpha_err_j
+    e_t = e @ tu  # (N, 3)
+    const = alpha_err @ tu  # (N,)
+    reach_t = reach * tu  # (N, n)
+    gm_flat = gm.transpose(0, 2, 1, 3).reshape(n_box, n, 3 * d)
+    # rounding of w . sum_j t_j s_j g_j: at most gamma_(n+3) sum_j t_j |g_j|_1 per variable
+    v_err = (n + 6) * _EPS * np.einsum("bcjd,j,bd->b", np.abs(gm), tu, r)
+    w_row = directions[:, None, :]  # (K, 1, 3)
+    support = np.empty(n_box)
+    chunk = max(1, _CHUNK_ELEMENTS // (k * max(n, 3 * d)))
+    for start in range(0, n_box, chunk):
+        sl = slice(start, start + chunk)
+        alpha = np.matmul(directions, a[sl])  # w . a_j, (B, K, n)
+        threshold = np.matmul(abs_dirs, e[sl])  # |w| . E_j >= |w . e_j| (up to rounding)
+        threshold *= 1.0 + 8 * _EPS
+        threshold += threshold_base[sl][:, None, :]
+        abs_alpha = np.abs(alpha)
+        # 1.0 where the sign of w . J_j cannot change on the box (bool -> float once: mixed
+        # bool / float arithmetic is slow)
+        fixed = (abs_alpha > threshold).astype(np.float64)
+        weights = np.sign(alpha)
+        weights *= tu
+        weights *= fixed
+        moved = np.matmul(weights, gm_flat[sl]).reshape(-1, k, 3, d)  # sum_fixed t_j s_j g_j
+        along = np.matmul(w_row, moved)[:, :, 0, :]  # w . (...), (B, K, d)
+        corner = np.abs(along) @ r[sl][:, :, None]
+        fixed -= 1.0  # -1.0 where ambiguous
+        base = abs_alpha @ tu + e_t[sl] @ abs_dirs.T + const[sl][:, None]
+        base -= np.matmul(fixed, reach_t[sl][:, :, None])[:, :, 0]
+        corner = corner[:, :, 0]
+        total = _up_sum(base + corner, 2 * n + d + 8) + v_err[sl][:, None]
+        support[sl] = np.max(total, axis=1)
+    centred = _up_sum(support / cos_theta, 4) + np.where(
+        np.any(a != 0, axis=(1, 2)) | np.any(e != 0, axis=(1, 2)) | np.any(gm != 0, axis=(1, 2, 3)),
+        _TINY,
+        0.0,
+    )
+    centred = np.where(finite, centred, np.inf)
+    return np.minimum(natural, centred)
+
+
+# --- branch and bound ----------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class CertifiedMaximum:
+    """Result of a branch and bound over a motion box.
+
+    Attributes
+    ----------
+    bound
+        Proven upper bound of the objective over the box [objective unit]: the largest bound
+        of the leaves of the final partition (discarded ones included), and at least
+        ``best_value``.
+    best_value
+        Largest value found [objective unit] (the caller's ``best_value`` or a midpoint value).
+    best_point
+        A point attaining ``best_value`` [motion units], shape ``(d,)``; the box midpoint when
+        nothing was found.
+    boxes
+        Number of boxes bounded (the root included).
+    converged
+        Whether ``bound - best_value <= tolerance``; False when ``max_boxes`` stopped the
+        search, ``bound`` is then still proven, just not within tolerance.
+    tolerance
+        The tolerance used at the end: ``relative_tolerance * (reference or best_value) +
+        absolute_tolerance`` [objective unit].
+    """
+
+    bound: float
+    best_value: float
+    best_point: FloatArray
+    boxes: int
+    converged: bool
+    tolerance: float
+
+    @property
+    def gap(self) -> float:
+        """``bound - best_value`` [objective unit]."""
+        return self.bound - self.best_value
+
+
+def _check_box(lower: ArrayLike, upper: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    lo = np.asarray(lower, dtype=np.float64).reshape(-1)
+    hi = np.asarray(upper, dtype=np.float64).reshape(-1)
+    if lo.shape != hi.shape:
+        raise ValueError(f"lower and upper differ in length: {lo.size} vs {hi.size}")
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        raise ValueError("the motion box must be finite")
+    if np.any(lo > hi):
+        raise ValueError("lower must not exceed upper")
+    return lo, hi
+
+
+def _as_columns(values: ArrayLike, n_rows: int, k: int, what: str) -> FloatArray:
+    v = np.asarray(values, dtype=np.float64)
+    if v.ndim == 1 and k == 1:
+        v = v[:, None]
+    if v.shape != (n_rows, k):
+        raise ValueError(f"{what} must return shape ({n_rows}, {k}), got {v.shape}")
+    return v
+
+
+def certified_maxima(
+    interval_bounds: Callable[[FloatArray, FloatArray], ArrayLike],
+    point_values: Callable[[FloatArray], ArrayLike],
+    lower: ArrayLike,
+    upper: ArrayLike,
+    *,
+    n_objectives: int | None = None,
+    best_values: ArrayLike | None = None,
+    best_points: ArrayLike | None = None,
+    relative_tolerance: float = 0.01,
+    absolute_tolerance: float = 0.0,
+    reference: float | ArrayLike | None = None,
+    max_boxes: int = 200_000,
+    batch: int = 512,
+) -> list[CertifiedMaximum]:
+    """Proven maxima of ``K`` objectives over one box, sharing the box tree.
+
+    One tree of boxes serves all objectives: a box stays while some objective still needs it
+    (its bound for that objective above that objective's incumbent plus tolerance).  Each
+    iteration takes, for every unconverged objective, its boxes of largest bound (``batch``
+    in all), splits each at the middle of its widest side (relative to the original box), and
+    bounds the ``2 * batch`` children with ONE call of ``interval_bounds`` and evaluates their
+    midpoints with one call of ``point_values``.
+
+    Parameters
+    ----------
+    interval_bounds
+        ``(box_lower (M, d), box_upper (M, d)) -> (M, K)`` upper bounds of each objective over
+        each box [objective units].
+    point_values
+        ``points (M, d) -> (M, K)`` values at the points (exact, or lower bounds attained there).
+    lower, upper
+        The motion box [motion units], shape ``(d,)``; ``d = 0`` is a single pose.
+    n_objectives
+        ``K``; default: taken from the first call of ``interval_bounds``.
+    best_values, best_points
+        Incumbents known beforehand (e.g. from sampling), shapes ``(K,)`` and ``(K, d)``;
+        ``best_values`` must be attained (they only steer the search and raise
+        ``best_value``; a value that is not attained can only make ``converged`` optimistic).
+    relative_tolerance, absolute_tolerance
+        Stop an objective when its largest remaining bound is within
+        ``relative_tolerance * (reference or incumbent) + absolute_tolerance`` of its incumbent.
+    reference
+        Scale of the relative tolerance per objective (e.g. the requirement limit), scalar or
+        ``(K,)``; default the incumbent.
+    max_boxes
+        Largest number of boxes to bound; when reached the results are proven but may not be
+        converged.
+    batch
+        Boxes split per iteration.
+
+    Returns
+    -------
+    list of CertifiedMaximum
+        One per objective.
+    """
+    lo0, hi0 = _check_box(lower, upper)
+    d = lo0.size
+    if batch < 1 or max_boxes < 1:
+        raise ValueError("batch and max_boxes must be positive")
+    root_ub = np.asarray(interval_bounds(lo0[None, :], hi0[None, :]), dtype=np.float64)
+    k = int(n_objectives) if n_objectives is not None else int(np.size(root_ub))
+    root_ub = _clean_bounds(_as_columns(root_ub.reshape(1, -1), 1, k, "interval_bounds"))
+    centre = 0.5 * lo0 + 0.5 * hi0
+    inc = _as_columns(np.asarray(point_values(centre[None, :])).reshape(1, -1), 1, k, "point_values")[0]
+    inc = np.where(np.isnan(inc), -np.inf, inc)
+    inc_point = np.tile(centre, (k, 1))
+    if best_values is not None:
+        given = np.asarray(best_values, dtype=np.float64).reshape(k)
+        points = (
+            np.asarray(best_points, dtype=np.float64).reshape(k, d)
+            if best_points is not None
+            else np.tile(centre, (k, 1))
+        )
+        better = given > inc
+        inc = np.where(better, given, inc)
+        inc_point[better] = points[better]
+    ref = None if reference is None else np.broadcast_to(np.asarray(reference, float), (k,))
+    rel = float(relative_tolerance)
+    absolute = float(absolute_tolerance)
+
+    def tolerance(incumbent: FloatArray) -> FloatArray:
+        scale = ref if ref is not None else np.maximum(incumbent, 0.0)
+        return rel * scale + absolute
+
+    width0 = hi0 - lo0
+    splittable = width0 > 0
+    # The store: boxes, their bounds (M, K) and which objectives still need them.
+    box_lo = lo0[None, :].copy()
+    box_hi = hi0[None, :].copy()
+    ub = root_ub
+    alive = np.ones((1, k), dtype=bool)
+    pruned = np.full(k, -np.inf)
+    processed = 1
+    if not np.any(splittable):
+        alive[:] = False
+        pruned = np.maximum(pruned, ub[0])
+    while True:
+        tol = tolerance(inc)
+        # Discard, per objective, the boxes whose bound is within tolerance of the incumbent.
+        drop = alive & (ub <= (inc + tol)[None, :])
+        if np.any(drop):
+            pruned = np.maximum(pruned, np.max(np.where(drop, ub, -np.inf), axis=0))
+            alive &= ~drop
+        keep = np.any(alive, axis=1)
+        if not np.all(keep):
+            box_lo, box_hi, ub, alive = box_lo[keep], box_hi[keep], ub[keep], alive[keep]
+        active = np.flatnonzero(np.any(alive, axis=0))
+        if active.size == 0 or processed + 2 > max_boxes:
+            break
+        # Select, per unconverged objective, its boxes of largest bound.
+        per = max(1, batch // active.size)
+        chosen = []
+        for obj in active:
+            score = np.where(alive[:, obj], ub[:, obj], -np.inf)
+            m = min(per, int(np.count_nonzero(alive[:, obj])))
+            top = np.argpartition(-score, m - 1)[:m] if m < score.size else np.arange(score.size)
+            chosen.append(top[alive[top, obj]])
+        sel = np.unique(np.concatenate(chosen))
+        room = (max_boxes - processed) // 2
+        if sel.size > room:
+            order = np.argsort(-np.max(np.where(alive[sel], ub[sel], -np.inf), axis=1))
+            sel = sel[order[:room]]
+        # Split each selected box in two along its widest side relative to the original box.
+        plo, phi = box_lo[sel], box_hi[sel]
+        rel_width = np.where(splittable, (phi - plo) / np.where(splittable, width0, 1.0), 0.0)
+        axis = np.argmax(rel_width, axis=1)
+        rows = np.arange(sel.size)
+        cut = 0.5 * plo[rows, axis] + 0.5 * phi[rows, axis]
+        left_hi = phi.copy()
+        left_hi[rows, axis] = cut
+        right_lo = plo.copy()
+        right_lo[rows, axis] = cut
+        c_lo = np.concatenate([plo, right_lo])
+        c_hi = np.concatenate([left_hi, phi])
+        c_alive = np.concatenate([alive[sel], alive[sel]])
+        parent_ub = np.concatenate([ub[sel], ub[sel]])
+        c_ub = _clean_bounds(
+            _as_columns(interval_bounds(c_lo, c_hi), c_lo.shape[0], k, "interval_bounds")
+        )
+        # A parent's bound also holds on its children.
+        c_ub = np.minimum(c_ub, parent_ub)
+        mids = np.clip(0.5 * c_lo + 0.5 * c_hi, c_lo, c_hi)
+        values = _as_columns(point_values(mids), mids.shape[0], k, "point_values")
+        values = np.where(np.isnan(values), -np.inf, values)
+        best = np.argmax(values, axis=0)
+        top_values = values[best, np.arange(k)]
+        better = top_values > inc
+        inc = np.where(better, top_values, inc)
+        inc_point[better] = mids[best[better]]
+        processed += c_lo.shape[0]
+        # Replace the parents by their children.
+        rest = np.ones(box_lo.shape[0], dtype=bool)
+        rest[sel] = False
+        box_lo = np.concatenate([box_lo[rest], c_lo])
+        box_hi = np.concatenate([box_hi[rest], c_hi])
+        ub = np.concatenate([ub[rest], c_ub])
+        alive = np.concatenate([alive[rest], c_alive])
+    tol = tolerance(inc)
+    remaining = np.max(np.where(alive, ub, -np.inf), axis=0) if ub.shape[0] else np.full(k, -np.inf)
+    bound = np.maximum(np.maximum(pruned, remaining), inc)
+    return [
+        CertifiedMaximum(
+            bound=float(bound[i]),
+            best_value=float(inc[i]),
+            best_point=inc_point[i].copy(),
+            boxes=processed,
+            converged=bool(bound[i] - inc[i] <= tol[i]),
+            tolerance=float(tol[i]),
+        )
+        for i in range(k)
+    ]
+
+
+def _clean_bounds(ub: FloatArray) -> FloatArray:
+    """NaN upper bounds carry no information: make them +inf."""
+    return np.where(np.isnan(ub), np.inf, ub)
+
+
+def certified_maximum(
+    interval_bound: Callable[[FloatArray, FloatArray], ArrayLike],
+    point_value: Callable[[FloatArray], ArrayLike],
+    lower: ArrayLike,
+    upper: ArrayLike,
+    *,
+    best_value: float | None = None,
+    best_point: ArrayLike | None = None,
+    relative_tolerance: float = 0.01,
+    absolute_tolerance: float = 0.0,
+    reference: float | None = None,
+    max_boxes: int = 200_000,
+    batch: int = 512,
+) -> CertifiedMaximum:
+    """Proven maximum of one objective over a box, by branch and bound.
+
+    Keeps the boxes with their bounds; repeatedly splits the ``batch`` boxes of largest bound
+    at the middle of their widest side (relative to the original box widths), bounds the
+    children, evaluates their midpoints to raise the incumbent and discards the boxes whose
+    bound is within ``tol = relative_tolerance * (reference or incumbent) + absolute_tolerance``
+    of the incumbent; stops when none is left (``converged``) or after ``max_boxes`` bounds.
+
+    Parameters
+    ----------
+    interval_bound
+        ``(box_lower (N, d), box_upper (N, d)) -> (N,)`` upper bounds over each box
+        [objective unit].
+    point_value
+        ``points (N, d) -> (N,)`` objective values (exact, or lower bounds attained there).
+    lower, upper
+        Motion box [motion units], shape ``(d,)``; ``d = 0`` evaluates the single pose.
+    best_value, best_point
+        Incumbent known beforehand (must be attained at ``best_point``, shape ``(d,)``).
+    relative_tolerance, absolute_tolerance, reference
+        See above; ``reference`` is e.g. the requirement limit [objective unit].
+    max_boxes
+        Largest number of boxes to bound.
+    batch
+        Boxes split per iteration.
+
+    Returns
+    -------
+    CertifiedMaximum
+        ``bound`` (proven), ``best_value``, ``best_point``, ``boxes``, ``converged``.
+    """
+    d = np.asarray(lower).size
+
+    def bounds(lo: FloatArray, hi: FloatArray) -> FloatArray:
+        return np.asarray(interval_bound(lo, hi), dtype=np.float64).reshape(-1, 1)
+
+    def values(x: FloatArray) -> FloatArray:
+        return np.asarray(point_value(x), dtype=np.float64).reshape(-1, 1)
+
+    return certified_maxima(
+        bounds,
+        values,
+        lower,
+        upper,
+        n_objectives=1,
+        best_values=None if best_value is None else [best_value],
+        best_points=None if best_point is None else np.reshape(best_point, (1, d)),
+        relative_tolerance=relative_tolerance,
+        absolute_tolerance=absolute_tolerance,
+        reference=reference,
+        max_boxes=max_boxes,
+        batch=batch,
+    )[0]

@@ -1,0 +1,1032 @@
+"""Studies: many allocations of one problem with swept values, resumable and in parallel.
+
+A study file (spec §3) names a problem file, a mode, how the sweeps combine (``product`` or
+``zip``) and the ``[[sweep]]`` keys with their values. Every combination is a *case* with a
+stable id: the first 12 hex digits of the sha256 of the canonical JSON of its sorted
+``[key, value]`` pairs (numbers as floats, so ``20`` and ``20.0`` are one case). The order of
+the sweeps in the file therefore does not change the ids, and a re-run recognises its cases.
+
+Output directory (default ``reports/<study name>/``):
+
+``results.jsonl``
+    The journal: one JSON object a line per finished case, appended by the parent process only,
+    flushed and fsync'ed at once. On start a torn last line (no newline: the run was killed while
+    writing it) is truncated away, unreadable lines are dropped and duplicate ids are reduced to
+    their first record; finished cases are skipped, the rest run. A run killed at any moment and
+    re-run therefore ends with every case exactly once.
+``study.json``
+    What the journal belongs to (the problem's data, its mode). Resuming into a directory that
+    holds results of another problem or mode is refused instead of mixing them.
+``results.csv``, ``summary.md``, ``pareto.png``, ``heatmap.png`` (two product sweeps)
+    Written atomically (temporary file in the same directory, then ``os.replace``) at the end of
+    every run.
+
+Execution: local worker processes (:class:`concurrent.futures.ProcessPoolExecutor`, forkserver
+start method, a worker initializer that receives the problem once) or an existing Dask
+distributed cluster (``scheduler="tcp://host:port"``). Locally the cases are grouped by their
+kinematics (:func:`tolalloc.errormodel.kinematics_key`) and sent in chunks, so that a worker
+builds each distinct model's CasADi functions once and reuses them (``error_model`` caches per
+process); each finished case streams back to the parent through a queue at once. On Dask every
+case is one task; each worker process keeps its own model cache.
+
+A case that fails (infeasible requirements, a swept value that makes the problem invalid, a
+solver error, even a crashed worker process) is recorded with its reason and never stops the
+study.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import csv
+import difflib
+import hashlib
+import io
+import itertools
+import json
+import math
+import os
+import re
+import tempfile
+import time
+import uuid
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .errors import InfeasibleError, ProblemError
+
+STUDY_KEYS = ("problem", "name", "mode", "combine", "sweep", "study")
+SWEEP_KEYS = ("key", "values")
+SETTINGS_KEYS = ("jobs",)
+MODES = ("exact", "relaxed")
+COMBINES = ("product", "zip")
+STATUSES = ("optimal", "infeasible", "error")
+JOURNAL = "results.jsonl"
+MANIFEST = "study.json"
+ID_LENGTH = 12
+
+ProgressCallback = Callable[["StudyProgress"], None]
+
+
+# --------------------------------------------------------------------------- the study file
+
+
+@dataclass(frozen=True)
+class Sweep:
+    key: str
+    values: tuple[Any, ...]
+
+
+@dataclass(frozen=True)
+class Case:
+    """One combination of swept values."""
+
+    id: str
+    index: int  #: Position in the study's expansion order.
+    values: dict[str, Any]  #: Swept key -> value, in the order of the file's sweeps.
+
+
+@dataclass
+class Study:
+    """A validated study: the problem's raw data plus the sweeps."""
+
+    name: str
+    source: str  #: The study file.
+    problem_source: str  #: The problem file (resolved).
+    problem_data: dict[str, Any] = field(repr=False)
+    mode: str = "exact"
+    combine: str = "product"
+    sweeps: tuple[Sweep, ...] = ()
+    jobs: int | None = None
+
+    @property
+    def keys(self) -> tuple[str, ...]:
+        return tuple(s.key for s in self.sweeps)
+
+    def cases(self) -> list[Case]:
+        return expand(self.sweeps, self.combine)
+
+    def case_data(self, values: Mapping[str, Any]) -> dict[str, Any]:
+        """A deep copy of the problem data with the swept values applied."""
+        return apply_values(self.problem_data, values)
+
+    def fingerprint(self) -> str:
+        return _sha256({"problem": self.problem_data, "mode": self.mode})
+
+
+def _canonical(value: Any) -> Any:
+    if isinstance(value, bool) or value is None or isinstance(value, str):
+        return value
+    if isinstance(value, int | float):
+        return float(value)
+    if isinstance(value, Mapping):
+        return {str(k): _canonical(v) for k, v in sorted(value.items())}
+    if isinstance(value, list | tuple):
+        return [_canonical(v) for v in value]
+    return str(value)  # TOML dates and times
+
+
+def _sha256(document: Any) -> str:
+    text = json.dumps(_canonical(document), sort_keys=True, separators=(",", ":"),
+                      ensure_ascii=True, allow_nan=True)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def case_id(values: Mapping[str, Any]) -> str:
+    """Stable id of a case: independent of the sweeps' order, ``20`` and ``20.0`` alike."""
+    pairs = [[key, values[key]] for key in sorted(values)]
+    return _sha256(pairs)[:ID_LENGTH]
+
+
+def expand(sweeps: Sequence[Sweep], combine: str = "product") -> list[Case]:
+    """Every case: the cartesian product (the last sweep varies fastest) or the zip."""
+    keys = [s.key for s in sweeps]
+    if combine == "zip":
+        lengths = {len(s.values) for s in sweeps}
+        if len(lengths) > 1:
+            raise ProblemError("zip needs sweeps of equal length", key="sweep",
+                               found=[len(s.values) for s in sweeps])
+        rows: Iterable[tuple[Any, ...]] = zip(*(s.values for s in sweeps), strict=True)
+    else:
+        rows = itertools.product(*(s.values for s in sweeps))
+    cases = []
+    for index, row in enumerate(rows):
+        values = dict(zip(keys, row, strict=True))
+        cases.append(Case(case_id(values), index, values))
+    return cases
+
+
+def apply_values(data: Mapping[str, Any], values: Mapping[str, Any]) -> dict[str, Any]:
+    from .problem import set_dotted
+
+    edited = copy.deepcopy(dict(data))
+    for key, value in values.items():
+        set_dotted(edited, key, copy.deepcopy(value))
+    return edited
+
+
+def _suggest(name: str, names: Sequence[str]) -> str | None:
+    close = difflib.get_close_matches(name, list(names), n=1)
+    return close[0] if close else None
+
+
+def _unknown(table: Mapping[str, Any], allowed: Sequence[str], prefix: str, file: str) -> None:
+    for name in table:
+        if name not in allowed:
+            raise ProblemError("unknown key", file=file,
+                               key=f"{prefix}.{name}" if prefix else str(name), found=name,
+                               expected="one of " + ", ".join(allowed),
+                               suggestion=_suggest(str(name), allowed))
+
+
+def load_study(path: str | Path) -> Study:
+    """Read and validate a study file; every mistake is a :class:`ProblemError` (exit 2)."""
+    from .problem import read_toml
+
+    path = Path(path)
+    return parse_study(read_toml(path), source=str(path))
+
+
+def parse_study(data: Mapping[str, Any], *, source: str = "<string>",
+                base_dir: str | Path | None = None) -> Study:
+    """Validate a parsed study file, read its problem and check every sweep key against it.
+
+    Checked before anything runs: unknown keys (with the nearest valid name), ``mode``,
+    ``combine``, empty or repeated values, duplicate sweep keys, sweeps of unequal length for
+    ``zip``, the problem file itself, and that each sweep key addresses something in the problem
+    (``sweep[I].key``). Whether a swept *value* is valid is each case's own business.
+    """
+    from .problem import builtin_problem_path, parse_problem, read_toml
+
+    file = source
+    base = Path(base_dir) if base_dir is not None else Path(source).parent
+    _unknown(data, STUDY_KEYS, "", file)
+
+    if "problem" in data:
+        raw_problem = data["problem"]
+        if not isinstance(raw_problem, str) or not raw_problem.strip():
+            raise ProblemError("must be the path of a problem file", file=file, key="problem",
+                               found=raw_problem, expected='a path such as "femoral_neck.toml"')
+        problem_path = Path(raw_problem)
+        if not problem_path.is_absolute():
+            problem_path = base / problem_path
+        if not problem_path.exists():
+            raise ProblemError("the problem file does not exist", file=file, key="problem",
+                               found=str(problem_path),
+                               expected="a path relative to the study file")
+    else:
+        problem_path = builtin_problem_path()
+    problem_data = read_toml(problem_path)
+
+    name = data.get("name", Path(source).stem if source != "<string>" else "study")
+    if not isinstance(name, str) or not name.strip():
+        raise ProblemError("must be a non-empty string", file=file, key="name", found=name)
+    mode = data.get("mode", "exact")
+    if mode not in MODES:
+        raise ProblemError("unknown mode", file=file, key="mode", found=mode,
+                           expected='"exact" or "relaxed"', suggestion=_suggest(str(mode), MODES))
+    combine = data.get("combine", "product")
+    if combine not in COMBINES:
+        raise ProblemError("unknown combine", file=file, key="combine", found=combine,
+                           expected='"product" or "zip"',
+                           suggestion=_suggest(str(combine), COMBINES))
+
+    jobs = None
+    settings = data.get("study", {})
+    if not isinstance(settings, Mapping):
+        raise ProblemError("must be a table", file=file, key="study", found=settings,
+                           expected="a [study] table")
+    _unknown(settings, SETTINGS_KEYS, "study", file)
+    if "jobs" in settings:
+        jobs = settings["jobs"]
+        if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+            raise ProblemError("must be a whole number >= 1", file=file, key="study.jobs",
+                               found=jobs, expected="the number of worker processes")
+
+    raw_sweeps = data.get("sweep")
+    if not isinstance(raw_sweeps, list) or not raw_sweeps:
+        raise ProblemError("a study needs at least one [[sweep]]", file=file, key="sweep",
+                           found=raw_sweeps,
+                           expected='[[sweep]] tables with key = "..." and values = [...]')
+    sweeps: list[Sweep] = []
+    seen: dict[str, int] = {}
+    for index, item in enumerate(raw_sweeps):
+        prefix = f"sweep[{index}]"
+        if not isinstance(item, Mapping):
+            raise ProblemError("must be a table", file=file, key=prefix, found=item,
+                               expected="a [[sweep]] table with key and values")
+        _unknown(item, SWEEP_KEYS, prefix, file)
+        key = item.get("key")
+        if not isinstance(key, str) or not key.strip() or any(
+                not part for part in key.split(".")):
+            raise ProblemError("a sweep needs a key: a dotted path into the problem file",
+                               file=file, key=f"{prefix}.key", found=key,
+                               expected='e.g. "requirements.axis.limit" or '
+                               '"tolerances.joint.span"')
+        if key in seen:
+            raise ProblemError(f"the key is swept twice (also in sweep[{seen[key]}])",
+                               file=file, key=f"{prefix}.key", found=key,
+                               expected="each key in one [[sweep]]")
+        seen[key] = index
+        values = item.get("values")
+        if not isinstance(values, list) or not values:
+            raise ProblemError("a sweep needs a non-empty array of values", file=file,
+                               key=f"{prefix}.values", found=values,
+                               expected="an array such as [0.02, 0.03]")
+        canonical = [json.dumps(_canonical(v), sort_keys=True) for v in values]
+        if len(set(canonical)) != len(canonical):
+            repeated = next(v for v, c in zip(values, canonical, strict=True)
+                            if canonical.count(c) > 1)
+            raise ProblemError("a value repeats (each case would run twice)", file=file,
+                               key=f"{prefix}.values", found=repeated,
+                               expected="distinct values")
+        sweeps.append(Sweep(key, tuple(values)))
+    if combine == "zip":
+        lengths = [len(s.values) for s in sweeps]
+        if len(set(lengths)) > 1:
+            longest = max(range(len(lengths)), key=lambda i: lengths[i])
+            shortest = min(range(len(lengths)), key=lambda i: lengths[i])
+            raise ProblemError(
+                f'combine = "zip" needs sweeps of equal length; sweep[{shortest}] has '
+                f"{lengths[shortest]} values, sweep[{longest}] has {lengths[longest]}",
+                file=file, key=f"sweep[{shortest}].values", found=lengths,
+                expected='equally long values arrays, or combine = "product"')
+
+    # The problem itself must be valid, and each key must address something in it.
+    try:
+        parse_problem(problem_data, source=str(problem_path))
+    except ProblemError as error:
+        raise error.located(file=str(problem_path)) from None
+    for index, sweep in enumerate(sweeps):
+        _check_key(problem_data, sweep, index, file, str(problem_path))
+    return Study(name=name.strip(), source=source, problem_source=str(problem_path),
+                 problem_data=problem_data, mode=mode, combine=combine, sweeps=tuple(sweeps),
+                 jobs=jobs)
+
+
+def _check_key(data: Mapping[str, Any], sweep: Sweep, index: int, file: str,
+               problem_file: str) -> None:
+    from .problem import parse_problem
+
+    where = f"sweep[{index}].key"
+    try:
+        edited = apply_values(data, {sweep.key: sweep.values[0]})
+    except ProblemError as error:
+        reason = "" if "addresses nothing" in error.message else f" ({error.message})"
+        raise ProblemError(
+            f"{sweep.key!r} addresses nothing in the problem file {problem_file}{reason}",
+            file=file, key=where, found=sweep.key,
+            expected=error.expected or "a dotted path into the problem file",
+            suggestion=_key_suggestion(sweep.key, error.suggestion),
+        ) from None
+    # A new key inside an existing table is accepted by set_dotted (an optional key such as a
+    # parameter's span); a misspelt one shows up as an "unknown key" at exactly that path.
+    try:
+        parse_problem(edited, source=problem_file)
+    except ProblemError as error:
+        if error.key == sweep.key and error.message == "unknown key":
+            raise ProblemError(
+                f"{sweep.key!r} addresses nothing in the problem file {problem_file}",
+                file=file, key=where, found=sweep.key, expected=error.expected,
+                suggestion=_key_suggestion(sweep.key, error.suggestion),
+            ) from None
+        # Any other error is about the value: that case fails, the study runs.
+
+
+def _key_suggestion(key: str, suggestion: str | None) -> str | None:
+    """The whole suggested key, from the suggestion for one part of it."""
+    if not suggestion:
+        return None
+    parts = key.split(".")
+    matches = difflib.get_close_matches(suggestion, parts, n=1, cutoff=0.0)
+    if matches:
+        parts[parts.index(matches[0])] = suggestion
+        return ".".join(parts)
+    return suggestion
+
+
+# --------------------------------------------------------------------------- one case
+
+
+def _jsonable(value: Any) -> Any:
+    """Plain JSON: numpy scalars to Python, non-finite numbers to null."""
+    if isinstance(value, Mapping):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, bool) or value is None or isinstance(value, str | int):
+        return value
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    item = getattr(value, "item", None)
+    if callable(item):
+        return _jsonable(item())
+    return str(value)
+
+
+def solve_case(data: Mapping[str, Any], source: str, mode: str, case: Case) -> dict[str, Any]:
+    """Run one case (deep copy, swept values, validation, allocation); never raises."""
+    start = time.perf_counter()
+    record: dict[str, Any] = {
+        "case": case.id, "values": dict(case.values), "status": "error", "total_cost": None,
+        "parameters": {}, "requirements": [], "error": None,
+    }
+    try:
+        from .allocation import allocate
+        from .problem import parse_problem
+
+        problem = parse_problem(apply_values(data, case.values), source=source)
+        document = allocate(problem, mode=mode).to_dict()
+        record.update(
+            status="optimal" if document.get("status", "optimal") == "optimal" else "error",
+            total_cost=document.get("total_cost"),
+            parameters=document.get("parameters", {}),
+            requirements=document.get("requirements", []),
+            certified=document.get("certified"),
+        )
+        if record["status"] != "optimal":
+            record["error"] = f"allocation status {document.get('status')!r}"
+    except InfeasibleError as error:
+        record.update(status="infeasible", error=str(error),
+                      diagnosis=getattr(error, "diagnosis", []))
+    except ProblemError as error:
+        record.update(status="error", error=f"invalid problem: {error}")
+    except Exception as error:  # a solver failure: this case's, never the study's
+        record.update(status="error", error=f"{type(error).__name__}: {error}")
+    record["seconds"] = round(time.perf_counter() - start, 6)
+    return _jsonable(record)
+
+
+# Worker-process state (local processes): set once by the initializer.
+_WORKER: dict[str, Any] = {}
+
+
+def _init_worker(queue: Any, lifeline: Any, data: dict[str, Any], source: str,
+                 mode: str) -> None:
+    import signal
+    import threading
+
+    # Ctrl-C is the parent's to handle: it stops the workers itself.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    queue.cancel_join_thread()
+    _WORKER.update(queue=queue, data=data, source=source, mode=mode)
+
+    def watch() -> None:
+        # Only the study's process holds the other end: end of file means it is gone (even
+        # by kill -9), and nobody will read our results. Leave at once.
+        with contextlib.suppress(BaseException):
+            lifeline.recv()
+        os._exit(0)
+
+    threading.Thread(target=watch, name="tolalloc-lifeline", daemon=True).start()
+    with contextlib.suppress(Exception):  # warm the imports; a failure shows per case
+        from . import allocation  # noqa: F401
+
+
+def _run_chunk(cases: list[Case]) -> int:
+    queue = _WORKER["queue"]
+    for case in cases:
+        queue.put(("start", case.id, os.getpid()))
+        record = solve_case(_WORKER["data"], _WORKER["source"], _WORKER["mode"], case)
+        queue.put(("done", case.id, record))
+    return len(cases)
+
+
+def _dask_case(payload: tuple[dict[str, Any], str, str], case: Case) -> dict[str, Any]:
+    data, source, mode = payload
+    return solve_case(data, source, mode, case)
+
+
+# --------------------------------------------------------------------------- the journal
+
+
+def _fsync_dir(directory: Path) -> None:
+    with contextlib.suppress(OSError):
+        fd = os.open(directory, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+def atomic_write(path: str | Path, data: bytes | str) -> None:
+    """Write a file atomically: a temporary file in the same directory, then os.replace."""
+    path = Path(path)
+    payload = data.encode("utf-8") if isinstance(data, str) else data
+    fd, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(payload)
+            handle.flush()
+            os.fsync(handle.fileno())
+        try:  # mkstemp makes the file private; keep the usual permissions
+            mode = path.stat().st_mode & 0o777
+        except OSError:
+            mode = 0o644
+        os.chmod(temporary, mode)
+        os.replace(temporary, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(temporary)
+        raise
+    _fsync_dir(path.parent)
+
+
+def read_journal(path: str | Path, *, repair: bool = True) -> dict[str, dict[str, Any]]:
+    """Finished cases by id, in journal order.
+
+    A torn last line (no trailing newline) is ignored and, with ``repair``, truncated away;
+    unreadable lines are dropped and duplicate ids keep their first record (the journal is then
+    rewritten atomically, each case once).
+    """
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        return {}
+    end = raw.rfind(b"\n") + 1
+    if end < len(raw) and repair:
+        with open(path, "r+b") as handle:
+            handle.truncate(end)
+            handle.flush()
+            os.fsync(handle.fileno())
+    records: dict[str, dict[str, Any]] = {}
+    clean = True
+    for line in raw[:end].splitlines():
+        if not line.strip():
+            clean = False
+            continue
+        try:
+            record = json.loads(line)
+        except ValueError:
+            clean = False
+            continue
+        if not isinstance(record, dict) or not isinstance(record.get("case"), str):
+            clean = False
+            continue
+        if record["case"] in records:
+            clean = False
+            continue
+        records[record["case"]] = record
+    if not clean and repair:
+        atomic_write(path, "".join(_journal_line(r) for r in records.values()))
+    return records
+
+
+def _journal_line(record: Mapping[str, Any]) -> str:
+    return json.dumps(record, allow_nan=False, separators=(",", ":")) + "\n"
+
+
+class Journal:
+    """The append-only journal; one writer (the parent), every line fsync'ed."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        existed = path.exists()
+        self._handle = open(path, "ab")
+        if not existed:
+            _fsync_dir(path.parent)
+
+    def append(self, record: Mapping[str, Any]) -> None:
+        self._handle.write(_journal_line(record).encode("utf-8"))
+        self._handle.flush()
+        os.fsync(self._handle.fileno())
+
+    def close(self) -> None:
+        self._handle.close()
+
+
+@contextlib.contextmanager
+def _directory_lock(directory: Path) -> Iterator[None]:
+    """Only one run writes into a directory at a time (released by the kernel on any exit)."""
+    try:
+        import fcntl
+    except ImportError:  # not POSIX: no lock
+        yield
+        return
+    handle = open(directory / ".lock", "a")
+    try:
+        try:
+            fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            raise ProblemError("another study run is writing into this directory",
+                               file=str(directory),
+                               expected="one run per output directory (or another --out)") from None
+        yield
+    finally:
+        handle.close()
+
+
+# --------------------------------------------------------------------------- running
+
+
+@dataclass
+class StudyProgress:
+    total: int  #: Cases in the study.
+    done: int  #: Finished (this run and earlier runs).
+    failed: int  #: Finished with status infeasible or error.
+    skipped: int  #: Finished by an earlier run.
+    record: dict[str, Any] | None = None  #: The case just finished (None at the start).
+
+
+@dataclass
+class StudyResult:
+    study: Study
+    out: Path
+    cases: list[Case]
+    records: dict[str, dict[str, Any]]  #: By case id, the study's cases only.
+    skipped: int
+    ran: int
+    seconds: float
+    files: dict[str, str] = field(default_factory=dict)
+    backend: str = "processes"
+    jobs: int | None = None
+
+    @property
+    def done(self) -> int:
+        return sum(1 for c in self.cases if c.id in self.records)
+
+    @property
+    def failed(self) -> int:
+        return sum(1 for c in self.cases
+                   if c.id in self.records and self.records[c.id]["status"] != "optimal")
+
+    def ordered(self) -> list[dict[str, Any]]:
+        """The records in the study's case order."""
+        return [self.records[c.id] for c in self.cases if c.id in self.records]
+
+    def to_dict(self) -> dict[str, Any]:
+        statuses = {s: 0 for s in STATUSES}
+        for record in self.ordered():
+            statuses[record["status"]] = statuses.get(record["status"], 0) + 1
+        optimal = [r for r in self.ordered() if r["status"] == "optimal"
+                   and r.get("total_cost") is not None]
+        cheapest = min(optimal, key=lambda r: r["total_cost"]) if optimal else None
+        return {
+            "cases": len(self.cases),
+            "done": self.done,
+            "failed": self.failed,
+            "out": str(self.out),
+            "study": self.study.name,
+            "problem": self.study.problem_source,
+            "mode": self.study.mode,
+            "combine": self.study.combine,
+            "keys": list(self.study.keys),
+            "statuses": statuses,
+            "skipped": self.skipped,
+            "ran": self.ran,
+            "seconds": round(self.seconds, 3),
+            "backend": self.backend,
+            "jobs": self.jobs,
+            "cheapest": None if cheapest is None else {
+                "case": cheapest["case"], "values": cheapest["values"],
+                "total_cost": cheapest["total_cost"]},
+            "files": dict(self.files),
+        }
+
+
+def default_out(study: Study) -> Path:
+    slug = re.sub(r"[^A-Za-z0-9._-]+", "_", study.name).strip("._") or "study"
+    return Path("reports") / slug
+
+
+def run_study(
+    study: Study | str | Path,
+    *,
+    jobs: int | None = None,
+    scheduler: str | None = None,
+    out: str | Path | None = None,
+    progress: ProgressCallback | None = None,
+) -> StudyResult:
+    """Run every case not yet in ``out/results.jsonl``, then write the result files.
+
+    ``jobs``: local worker processes (default: the study's ``[study] jobs``, else
+    ``os.cpu_count()``); ``scheduler``: the address of an existing Dask distributed scheduler
+    (the cluster's workers then run the cases; ``jobs`` is ignored). ``progress`` is called in
+    the calling process at the start and after each finished case.
+    """
+    if not isinstance(study, Study):
+        study = load_study(study)
+    if jobs is not None and jobs < 1:
+        raise ProblemError("must be at least 1", key="--jobs", found=jobs,
+                           expected="a number of worker processes >= 1")
+    jobs = jobs or study.jobs or os.cpu_count() or 1
+    directory = Path(out) if out is not None else default_out(study)
+    directory.mkdir(parents=True, exist_ok=True)
+    cases = study.cases()
+    clock = time.perf_counter()
+    with _directory_lock(directory):
+        _check_manifest(study, directory)
+        journal_path = directory / JOURNAL
+        finished = read_journal(journal_path)
+        wanted = {c.id for c in cases}
+        records = {k: v for k, v in finished.items() if k in wanted}
+        pending = [c for c in cases if c.id not in records]
+        skipped = len(records)
+        state = StudyProgress(total=len(cases), done=skipped,
+                              failed=sum(1 for r in records.values() if r["status"] != "optimal"),
+                              skipped=skipped)
+        if progress:
+            progress(state)
+        journal = Journal(journal_path)
+        try:
+            def finish(record: dict[str, Any]) -> None:
+                if record["case"] in records:  # never twice
+                    return
+                journal.append(record)
+                records[record["case"]] = record
+                state.done += 1
+                state.failed += record["status"] != "optimal"
+                state.record = record
+                if progress:
+                    progress(state)
+
+            if pending:
+                if scheduler:
+                    _run_dask(study, pending, scheduler, finish)
+                else:
+                    _run_local(study, pending, min(jobs, len(pending)), finish)
+        finally:
+            journal.close()
+        result = StudyResult(study=study, out=directory, cases=cases, records=records,
+                             skipped=skipped, ran=len(records) - skipped,
+                             seconds=time.perf_counter() - clock,
+                             backend="dask" if scheduler else "processes",
+                             jobs=None if scheduler else jobs)
+        result.files = write_outputs(result)
+        result.seconds = time.perf_counter() - clock
+    return result
+
+
+def _check_manifest(study: Study, directory: Path) -> None:
+    path = directory / MANIFEST
+    manifest = {"study": study.name, "source": study.source, "problem": study.problem_source,
+                "mode": study.mode, "fingerprint": study.fingerprint(),
+                "keys": list(study.keys)}
+    if path.exists() and (directory / JOURNAL).exists():
+        try:
+            previous = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            previous = {}
+        if previous.get("fingerprint") not in (None, manifest["fingerprint"]):
+            raise ProblemError(
+                "the directory holds results of another problem or mode "
+                f"({previous.get('problem')}, mode {previous.get('mode')}); resuming would mix "
+                "them",
+                file=str(directory),
+                expected="another --out, or delete its results.jsonl to start again")
+    atomic_write(path, json.dumps(manifest, indent=2) + "\n")
+
+
+def _chunks(study: Study, cases: Sequence[Case], jobs: int) -> list[list[Case]]:
+    """Cases grouped by kinematics, each group cut into about 4 chunks per worker share.
+
+    A worker builds a group's model once whichever of its chunks it runs, so the chunks can be
+    small enough to balance the load; only cases of different kinematics are kept apart.
+    """
+    from .errormodel import kinematics_key
+    from .problem import parse_problem
+
+    groups: dict[Any, list[Case]] = {}
+    if all(_kinematics_neutral(key) for key in study.keys):
+        groups[None] = list(cases)  # one model serves every case: no need to parse them
+    for case in cases if not groups else ():
+        try:
+            key: Any = kinematics_key(parse_problem(study.case_data(case.values),
+                                                    source=study.problem_source))
+        except Exception:  # an invalid case fails in its worker, quickly
+            key = ("invalid",)
+        try:
+            hash(key)
+        except TypeError:
+            key = repr(key)
+        groups.setdefault(key, []).append(case)
+    chunks: list[list[Case]] = []
+    total = len(cases)
+    for group in sorted(groups.values(), key=len, reverse=True):
+        count = min(len(group), max(1, math.ceil(4 * jobs * len(group) / total)))
+        size = math.ceil(len(group) / count)
+        chunks += [group[i:i + size] for i in range(0, len(group), size)]
+    return chunks
+
+
+def _kinematics_neutral(key: str) -> bool:
+    """Whether a swept key cannot change :func:`tolalloc.errormodel.kinematics_key`."""
+    parts = key.split(".")
+    if parts[0] in ("requirements", "tolerances", "workspace", "problem"):
+        return True
+    return (parts[0] == "parameters" and len(parts) == 3
+            and parts[2] in ("value", "range", "size", "span", "weight"))
+
+
+def _run_local(study: Study, pending: Sequence[Case], jobs: int,
+               finish: Callable[[dict[str, Any]], None]) -> None:
+    import multiprocessing
+    import queue as queue_module
+    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
+
+    methods = multiprocessing.get_all_start_methods()
+    context = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+    if context.get_start_method() == "forkserver":
+        context.set_forkserver_preload(["tolalloc.studies", "tolalloc.allocation"])
+    remaining = list(pending)
+    attempts = 0
+    while remaining:
+        attempts += 1
+        by_id = {c.id: c for c in remaining}
+        messages = context.Queue()
+        lifeline, keep_alive = context.Pipe(duplex=False)  # workers get the reading end
+        running: dict[str, int] = {}  # case id -> worker pid
+        pool = ProcessPoolExecutor(max_workers=min(jobs, len(remaining)), mp_context=context,
+                                   initializer=_init_worker,
+                                   initargs=(messages, lifeline, study.problem_data,
+                                             study.problem_source, study.mode))
+        broken = False
+        try:
+            futures = [pool.submit(_run_chunk, chunk)
+                       for chunk in _chunks(study, remaining, jobs)]
+            quiet_since: float | None = None
+            while by_id:
+                try:
+                    message = messages.get(timeout=0.2)
+                except queue_module.Empty:
+                    failed = [f for f in futures if f.done() and f.exception() is not None]
+                    if failed:
+                        error = failed[0].exception()
+                        if isinstance(error, BrokenProcessPool):
+                            broken = True
+                            break
+                        raise error from None  # type: ignore[misc]
+                    if all(f.done() for f in futures):
+                        # Every chunk returned; wait a little for messages still in flight.
+                        quiet_since = quiet_since or time.monotonic()
+                        if time.monotonic() - quiet_since > 5.0:
+                            break
+                    continue
+                quiet_since = None
+                if message[0] == "start":
+                    running[message[1]] = message[2]
+                elif message[0] == "done":
+                    running.pop(message[1], None)
+                    if by_id.pop(message[1], None) is not None:
+                        finish(message[2])
+        except BaseException:
+            _stop(pool)
+            raise
+        if broken:
+            # A worker process died (crash, out of memory): take what arrived, record the
+            # cases that were running as errors, and run the rest in a new pool.
+            with contextlib.suppress(Exception):
+                while True:
+                    message = messages.get(timeout=0.5)
+                    if message[0] == "done" and by_id.pop(message[1], None) is not None:
+                        running.pop(message[1], None)
+                        finish(message[2])
+            for running_id in list(running):
+                case = by_id.pop(running_id, None)
+                if case is not None:
+                    finish(_failure(case, "the worker process died while solving this case"))
+            _stop(pool)
+        else:
+            pool.shutdown(wait=True)
+        messages.close()
+        messages.join_thread()
+        lifeline.close()
+        keep_alive.close()
+        remaining = list(by_id.values())
+        if remaining and attempts >= 3:
+            for case in remaining:
+                finish(_failure(case, "no result came back from the worker processes"))
+            remaining = []
+
+
+def _stop(pool: Any) -> None:
+    """Stop a pool now: cancel what has not started, terminate our worker processes."""
+    processes = list(getattr(pool, "_processes", {}).values() or [])
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        with contextlib.suppress(Exception):
+            process.terminate()
+    for process in processes:
+        with contextlib.suppress(Exception):
+            process.join(5)
+
+
+def _run_dask(study: Study, pending: Sequence[Case], scheduler: str,
+              finish: Callable[[dict[str, Any]], None]) -> None:
+    try:
+        from distributed import Client, as_completed
+    except ImportError:  # pragma: no cover - optional dependency
+        raise ProblemError("--scheduler needs dask.distributed",
+                           key="--scheduler", found=scheduler,
+                           expected="pip install 'tolalloc[dask]'") from None
+    try:
+        client = Client(scheduler, timeout=10, set_as_default=False)
+    except (OSError, TimeoutError, ValueError) as error:
+        raise ProblemError(f"cannot connect to the Dask scheduler ({error})",
+                           key="--scheduler", found=scheduler,
+                           expected="the address of a running scheduler, e.g. tcp://host:8786"
+                           ) from None
+    try:
+        [payload] = client.scatter([(study.problem_data, study.problem_source, study.mode)],
+                                   broadcast=True, hash=False)
+        futures = []
+        cases_by_key: dict[str, Case] = {}
+        for case in pending:
+            future = client.submit(_dask_case, payload, case, pure=False,
+                                   key=f"tolalloc-case-{case.id}-{uuid.uuid4().hex[:8]}")
+            futures.append(future)
+            cases_by_key[future.key] = case
+        for future in as_completed(futures, loop=client.loop):
+            case = cases_by_key[future.key]
+            try:
+                record = future.result()
+            except Exception as error:  # a worker died repeatedly, or the task was lost
+                record = _failure(case, f"dask: {type(error).__name__}: {error}")
+            finish(record)
+            future.release()
+    finally:
+        client.close()
+
+
+def _failure(case: Case, message: str) -> dict[str, Any]:
+    return _jsonable({"case": case.id, "values": dict(case.values), "status": "error",
+                      "total_cost": None, "parameters": {}, "requirements": [],
+                      "error": message, "seconds": None})
+
+
+# --------------------------------------------------------------------------- results
+
+
+def requirement_label(requirement: Mapping[str, Any]) -> str:
+    label = f"{requirement.get('output')}.{requirement.get('component')}"
+    if requirement.get("method", "worst-case") != "worst-case":
+        label += f"[{requirement['method']}]"
+    return label
+
+
+def _cell(value: Any) -> Any:
+    if value is None:
+        return ""
+    if isinstance(value, list | dict):
+        return json.dumps(value)
+    return value
+
+
+def results_csv(result: StudyResult) -> str:
+    """One row per case in the study's order: values, status, cost, choices, worst cases."""
+    rows = result.ordered()
+    parameters: list[str] = []
+    requirements: list[str] = []
+    for record in rows:
+        for name in record.get("parameters") or {}:
+            if name not in parameters:
+                parameters.append(name)
+        for requirement in record.get("requirements") or []:
+            label = requirement_label(requirement)
+            if label not in requirements:
+                requirements.append(label)
+    keys = list(result.study.keys)
+    header = ["case", *keys, "status", "total_cost"]
+    for name in parameters:
+        header += [f"{name}.choice", f"{name}.tolerance"]
+    header += [f"{label}.worst_case" for label in requirements]
+    header += ["error"]
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(header)
+    for record in rows:
+        line = [record["case"], *(_cell(record["values"].get(k)) for k in keys),
+                record["status"], _cell(record.get("total_cost"))]
+        params = record.get("parameters") or {}
+        for name in parameters:
+            entry = params.get(name) or {}
+            line += [_cell(entry.get("choice")), _cell(entry.get("tolerance"))]
+        worst = {requirement_label(r): r.get("worst_case")
+                 for r in record.get("requirements") or []}
+        line += [_cell(worst.get(label)) for label in requirements]
+        line += [_cell(record.get("error"))]
+        writer.writerow(line)
+    return buffer.getvalue()
+
+
+def _md(value: Any) -> str:
+    text = json.dumps(value) if isinstance(value, list | dict) else str(value)
+    return text.replace("|", "\\|").replace("\n", " ")
+
+
+def summary_markdown(result: StudyResult, figures: Sequence[str]) -> str:
+    study = result.study
+    document = result.to_dict()
+    lines = [
+        f"# Study: {study.name}",
+        "",
+        f"- study file: `{study.source}`",
+        f"- problem: `{study.problem_source}`",
+        f"- mode: {study.mode}; combine: {study.combine}; swept: "
+        + ", ".join(f"`{k}`" for k in study.keys),
+        f"- cases: {document['cases']}; done: {document['done']}; failed: {document['failed']} "
+        + "(" + ", ".join(f"{k} {v}" for k, v in document["statuses"].items()) + ")",
+        "- files: [results.csv](results.csv), [results.jsonl](results.jsonl) (one JSON line "
+        "per case)",
+        "",
+    ]
+    if document["cheapest"]:
+        cheapest = document["cheapest"]
+        lines += [f"Cheapest optimal case: `{cheapest['case']}` "
+                  + ", ".join(f"{k} = {_md(v)}" for k, v in cheapest["values"].items())
+                  + f": total cost {cheapest['total_cost']:.6g}.", ""]
+    if figures:
+        lines += ["## Figures", ""]
+        for name in figures:
+            lines += [f"![{name}]({name})", ""]
+    failures = [r for r in result.ordered() if r["status"] != "optimal"]
+    if failures:
+        lines += ["## Failed cases", "", "| case | " + " | ".join(study.keys)
+                  + " | status | reason |",
+                  "|---|" + "---|" * len(study.keys) + "---|---|"]
+        for record in failures:
+            lines.append(f"| `{record['case']}` | "
+                         + " | ".join(_md(record["values"].get(k)) for k in study.keys)
+                         + f" | {record['status']} | {_md(record.get('error') or '')} |")
+        lines.append("")
+    lines += ["## Cases", "", "| case | " + " | ".join(study.keys) + " | status | total cost |",
+              "|---|" + "---|" * len(study.keys) + "---|---:|"]
+    for record in result.ordered():
+        cost = record.get("total_cost")
+        lines.append(f"| `{record['case']}` | "
+                     + " | ".join(_md(record["values"].get(k)) for k in study.keys)
+                     + f" | {record['status']} | {'-' if cost is None else f'{cost:.6g}'} |")
+    missing = len(result.cases) - result.done
+    if missing:
+        lines += ["", f"{missing} case(s) not finished yet: run the study again to complete it."]
+    return "\n".join(lines) + "\n"
+
+
+def write_outputs(result: StudyResult) -> dict[str, str]:
+    """results.csv, the figures and summary.md, each written atomically."""
+    directory = result.out
+    files = {"journal": str(directory / JOURNAL)}
+    atomic_write(directory / "results.csv", results_csv(result))
+    files["csv"] = str(directory / "results.csv")
+    figures: list[str] = []
+    rows = result.ordered()
+    if rows:
+        from . import report
+
+        keys = list(result.study.keys)
+        png = report.study_pareto_png(rows, keys, title=result.study.name)
+        atomic_write(directory / "pareto.png", png)
+        figures.append("pareto.png")
+        if len(keys) == 2 and result.study.combine == "product":
+            png = report.study_heatmap_png(rows, keys, title=result.study.name)
+            atomic_write(directory / "heatmap.png", png)
+            figures.append("heatmap.png")
+    for name in figures:
+        files[Path(name).stem] = str(directory / name)
+    atomic_write(directory / "summary.md", summary_markdown(result, figures))
+    files["summary"] = str(directory / "summary.md")
+    return files

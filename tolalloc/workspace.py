@@ -1,0 +1,360 @@
+"""Global maximisation of vectorised objectives over a box (the workspace search).
+
+The worst case of every error component must be found over the continuous box of motion
+variables.  :func:`maximise_on_box` samples a regular grid (corners included), takes for every
+component its best grid points, and refines all of them at once with a derivative-free pattern
+search inside the box, so that a maximum lying between grid points is found.  Objectives are
+expensive, vectorised over points and return ``K`` values per point (one per component); every
+evaluation is batched: the trial points of all components and all starts go into one call.
+
+The module is generic: it knows nothing about mechanisms.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = ["BoxMaximum", "Objective", "grid_points", "maximise_on_box"]
+
+Objective = Callable[[NDArray[np.float64]], ArrayLike]
+"""``objective(points (N, d)) -> values (N, K)``."""
+
+# Random poll directions per start and iteration (each is used with both signs): they step
+# along kinks and ridges where the coordinate directions alone stall.  The direction of the
+# last successful move is polled as well, so a good random direction keeps being used.
+_RANDOM_DIRECTIONS = 2
+# Largest step [fraction of the box side]; successful steps double up to it.
+_MAX_STEP = 1.0
+
+
+@dataclass(frozen=True)
+class BoxMaximum:
+    """Maxima of ``K`` objective components over a box.
+
+    Attributes
+    ----------
+    values
+        Largest value found of every component [objective units], shape ``(K,)``.
+    points
+        A point attaining it [units of the box], shape ``(K, d)``.
+    evaluations
+        Number of points passed to ``objective`` (not counting ``screen``).
+    """
+
+    values: NDArray[np.float64]
+    points: NDArray[np.float64]
+    evaluations: int
+
+
+def grid_points(lower: ArrayLike, upper: ArrayLike, grid: int) -> NDArray[np.float64]:
+    """Regular grid over the box ``[lower, upper]``, corners included.
+
+    Parameters
+    ----------
+    lower, upper
+        Box bounds [units of each variable], shape ``(d,)``, ``upper > lower``.
+    grid
+        Points per variable, ``>= 2``.
+
+    Returns
+    -------
+    NDArray[np.float64]
+        Grid points, shape ``(grid**d, d)``, the last variable varying fastest; shape
+        ``(1, 0)`` for ``d = 0``.
+
+    Raises
+    ------
+    ValueError
+        On invalid bounds or ``grid < 2``.
+    """
+    lo, hi = _check_box(lower, upper)
+    grid = _check_int("grid", grid, 2)
+    return _grid_chunk(np.arange(grid**lo.size), grid, lo, hi)
+
+
+def maximise_on_box(
+    objective: Objective,
+    lower: ArrayLike,
+    upper: ArrayLike,
+    *,
+    grid: int = 9,
+    starts: int = 6,
+    xtol: float = 1e-10,
+    max_iterations: int = 200,
+    screen: Objective | None = None,
+    chunk: int = 50_000,
+    seed: int = 0,
+) -> BoxMaximum:
+    """Maximise every component of a vectorised objective over a box.
+
+    1. Evaluate the ``grid**d`` grid points in chunks of ``chunk`` (with ``screen`` if given,
+       else with ``objective``) and keep, for every component, its ``starts`` best distinct
+       grid points.  With ``screen`` these candidates are then evaluated with ``objective``.
+    2. From all ``K * starts`` candidates at once, run a pattern search inside the box: each
+       iteration polls ``+-`` every coordinate direction, ``+-`` two random unit directions and
+       the direction of the start's last successful move (which follows ridges and kinks) at
+       the current step of each start (one batched ``objective`` call), moves to the best
+       trial if it improves the value and doubles the step, else halves it.  Steps start at
+       the grid spacing and trial points are clipped to the box.  A start stops when its step
+       falls below ``xtol`` times the box side; the search ends when all have stopped or after
+       ``max_iterations``.
+    3. Return, per component, the best point ever evaluated by ``objective`` (including trial
+       points polled for other components).
+
+    Parameters
+    ----------
+    objective
+        ``objective(points (N, d)) -> values (N, K)``, vectorised over points.
+    lower, upper
+        Box bounds [units of each variable], shape ``(d,)``, ``0 <= d``, ``upper > lower``
+        elementwise (fixed variables must be left out by the caller).
+    grid
+        Grid points per variable, ``>= 2``.
+    starts
+        Local searches per component, ``>= 1`` (at most ``grid**d``).
+    xtol
+        Final step, relative to the box side [-].
+    max_iterations
+        Largest number of pattern-search iterations, ``>= 0``.
+    screen
+        Optional cheaper estimate ``screen(points (N, d)) -> (N, K)`` used only to rank the grid
+        points.
+    chunk
+        Largest number of points per call of ``objective`` or ``screen``, ``>= 1``.
+    seed
+        Seed of the random poll directions (the result is deterministic).
+
+    Returns
+    -------
+    BoxMaximum
+        ``values (K,)``, ``points (K, d)`` and the number of objective evaluations.  A
+        component whose values are all NaN gets ``-inf``.
+
+    Raises
+    ------
+    ValueError
+        On invalid bounds or options, or if ``objective`` / ``screen`` returns an array of the
+        wrong shape.
+    """
+    lo, hi = _check_box(lower, upper)
+    grid = _check_int("grid", grid, 2)
+    starts = _check_int("starts", starts, 1)
+    max_iterations = _check_int("max_iterations", max_iterations, 0)
+    chunk = _check_int("chunk", chunk, 1)
+    if not (np.isfinite(xtol) and xtol > 0.0):
+        raise ValueError(f"xtol must be a positive number, got {xtol!r}")
+    d = lo.size
+    tracker = _Tracker(objective, chunk, d)
+    if d == 0:
+        values = tracker.evaluate(np.zeros((1, 0)))
+        return BoxMaximum(values[0].copy(), np.zeros((values.shape[1], 0)), tracker.evaluations)
+
+    # 1. Grid pass: the `count` best distinct grid points (flat indices) per component.
+    total = grid**d
+    count = min(starts, total)
+    best_index: NDArray[np.intp] | None = None
+    best_value: NDArray[np.float64] | None = None
+    for first in range(0, total, chunk):
+        index = np.arange(first, min(first + chunk, total))
+        points = _grid_chunk(index, grid, lo, hi)
+        if screen is None:
+            values = tracker.evaluate(points)
+        else:
+            values = _call(screen, points, "screen", tracker.components)
+            tracker.components = values.shape[1]
+        best_index, best_value = _merge_top(best_index, best_value, index, values, count)
+    assert best_index is not None and best_value is not None  # total >= 1 grid point
+    components = best_value.shape[1]
+    if screen is not None and components > 0:
+        unique, inverse = np.unique(best_index, return_inverse=True)
+        true_values = tracker.evaluate(_grid_chunk(unique, grid, lo, hi))
+        best_value = true_values[inverse.reshape(best_index.shape), np.arange(components)]
+
+    # 2. Pattern search in unit coordinates u in [0, 1]^d, one row per (start, component).
+    unit = np.stack(np.unravel_index(best_index.ravel(), (grid,) * d), axis=-1) / (grid - 1)
+    value = _nan_to_low(best_value.ravel())
+    component = np.tile(np.arange(components), count)
+    step = np.full(unit.shape[0], 1.0 / (grid - 1))
+    coordinate = np.concatenate([np.eye(d), -np.eye(d)])  # (2d, d)
+    heading = np.zeros_like(unit)  # unit direction of each start's last successful move
+    rng = np.random.default_rng(seed)
+    random_count = _RANDOM_DIRECTIONS if d > 1 else 0
+    for _ in range(max_iterations):
+        active = np.flatnonzero(step >= xtol)
+        if active.size == 0:
+            break
+        random = rng.standard_normal((active.size, random_count + 1, d))
+        random /= np.linalg.norm(random, axis=-1, keepdims=True)
+        last = heading[active]
+        last = np.where(np.any(last != 0.0, axis=1)[:, None], last, random[:, -1])
+        random = random[:, :-1]
+        directions = np.concatenate(
+            [np.broadcast_to(coordinate, (active.size, 2 * d, d)), random, -random, last[:, None]],
+            axis=1,
+        )  # (A, M, d)
+        trial = np.clip(
+            unit[active, None, :] + step[active, None, None] * directions, 0.0, 1.0
+        )  # (A, M, d)
+        trial_values = tracker.evaluate(_from_unit(trial.reshape(-1, d), lo, hi))
+        trial_values = trial_values.reshape(active.size, -1, components)
+        own = _nan_to_low(
+            np.take_along_axis(trial_values, component[active, None, None], axis=2)[..., 0]
+        )  # (A, M): the values of each start's own component
+        pick = np.argmax(own, axis=1)
+        candidate = own[np.arange(active.size), pick]
+        improved = candidate > value[active]
+        moved = active[improved]
+        displacement = trial[improved, pick[improved]] - unit[moved]
+        distance = np.linalg.norm(displacement, axis=1, keepdims=True)
+        heading[moved] = displacement / np.where(distance > 0.0, distance, 1.0)
+        unit[moved] = trial[improved, pick[improved]]
+        value[moved] = candidate[improved]
+        step[active] = np.where(
+            improved, np.minimum(2.0 * step[active], _MAX_STEP), 0.5 * step[active]
+        )
+
+    # 3. Best point ever evaluated per component.
+    return BoxMaximum(tracker.best_value, tracker.best_point, tracker.evaluations)
+
+
+# --- internals ---------------------------------------------------------------------------------
+
+
+class _Tracker:
+    """Batched, chunked calls of the objective; keeps the best point seen per component."""
+
+    def __init__(self, objective: Objective, chunk: int, dimension: int) -> None:
+        self.objective = objective
+        self.chunk = chunk
+        self.evaluations = 0
+        self.components: int | None = None
+        self.best_value = np.zeros(0)
+        self.best_point = np.zeros((0, dimension))
+
+    def evaluate(self, points: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Objective values ``(N, K)`` at ``points`` ``(N, d)``, in chunks of ``chunk``."""
+        if points.shape[0] == 0:
+            return np.zeros((0, self.components or 0))
+        parts = []
+        for first in range(0, points.shape[0], self.chunk):
+            part = points[first : first + self.chunk]
+            values = _call(self.objective, part, "objective", self.components)
+            self.components = values.shape[1]
+            self.evaluations += part.shape[0]
+            self._update(part, values)
+            parts.append(values)
+        return np.concatenate(parts, axis=0)
+
+    def _update(self, points: NDArray[np.float64], values: NDArray[np.float64]) -> None:
+        """Record the best of ``values`` ``(N, K)`` per component."""
+        k = values.shape[1]
+        if self.best_value.size != k:  # first call: every component starts at -inf
+            self.best_value = np.full(k, -np.inf)
+            self.best_point = np.repeat(points[:1], k, axis=0)
+        low = _nan_to_low(values)
+        row = np.argmax(low, axis=0)
+        top = low[row, np.arange(k)]
+        better = top > self.best_value
+        self.best_value = np.where(better, top, self.best_value)
+        self.best_point = np.where(better[:, None], points[row], self.best_point)
+
+
+def _call(
+    function: Objective, points: NDArray[np.float64], name: str, components: int | None
+) -> NDArray[np.float64]:
+    """Call ``function`` and check that it returns ``(N, K)`` values (``K`` as before)."""
+    values = np.asarray(function(points), dtype=np.float64)
+    if values.ndim != 2 or values.shape[0] != points.shape[0]:
+        raise ValueError(
+            f"{name} must return an array of shape (N, K) for N = {points.shape[0]} points, "
+            f"got shape {values.shape}"
+        )
+    if components is not None and values.shape[1] != components:
+        raise ValueError(f"{name} returned {values.shape[1]} components, expected {components}")
+    return values
+
+
+def _merge_top(
+    index: NDArray[np.intp] | None,
+    value: NDArray[np.float64] | None,
+    new_index: NDArray[np.intp],
+    new_value: NDArray[np.float64],
+    count: int,
+) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
+    """Keep, per column, the ``count`` largest values of the union (indices are distinct).
+
+    Parameters
+    ----------
+    index, value
+        Current best flat grid indices and values, shape ``(c, K)``; ``None`` at first.
+    new_index
+        Flat grid indices of a chunk, shape ``(m,)``.
+    new_value
+        Their values, shape ``(m, K)``.
+    count
+        Number to keep.
+
+    Returns
+    -------
+    tuple
+        Indices and values, shape ``(min(c + m, count), K)``.
+    """
+    if index is None or value is None:
+        index = np.zeros((0, new_value.shape[1]), dtype=np.intp)
+        value = np.zeros((0, new_value.shape[1]))
+    all_index = np.concatenate([index, np.broadcast_to(new_index[:, None], new_value.shape)])
+    all_value = np.concatenate([value, new_value])
+    if all_value.shape[0] <= count:
+        return all_index, all_value
+    order = np.argpartition(-_nan_to_low(all_value), count - 1, axis=0)[:count]
+    return np.take_along_axis(all_index, order, 0), np.take_along_axis(all_value, order, 0)
+
+
+def _nan_to_low(values: NDArray[np.float64]) -> NDArray[np.float64]:
+    """NaN -> -inf, so that NaN never wins a comparison."""
+    return np.where(np.isnan(values), -np.inf, values)
+
+
+def _grid_chunk(
+    index: NDArray[np.intp], grid: int, lo: NDArray[np.float64], hi: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """Grid points ``(m, d)`` of the flat indices ``index`` ``(m,)``."""
+    if lo.size == 0:
+        return np.zeros((index.size, 0))
+    unit = np.stack(np.unravel_index(index, (grid,) * lo.size), axis=-1) / (grid - 1)
+    return _from_unit(unit, lo, hi)
+
+
+def _from_unit(
+    unit: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """Map unit coordinates ``(m, d)`` in ``[0, 1]`` to the box (exact at 0 and 1)."""
+    return lo * (1.0 - unit) + hi * unit
+
+
+def _check_box(
+    lower: ArrayLike, upper: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Validate the bounds: finite vectors of one length with ``upper > lower``."""
+    lo = np.asarray(lower, dtype=np.float64)
+    hi = np.asarray(upper, dtype=np.float64)
+    if lo.ndim != 1 or lo.shape != hi.shape:
+        raise ValueError(
+            f"lower and upper must be vectors of one length, got shapes {lo.shape}, {hi.shape}"
+        )
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        raise ValueError("lower and upper must be finite")
+    if np.any(hi <= lo):
+        raise ValueError("upper must exceed lower on every variable")
+    return lo, hi
+
+
+def _check_int(name: str, value: int, minimum: int) -> int:
+    """Validate an integer option ``>= minimum``."""
+    if isinstance(value, bool) or int(value) != value or value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return int(value)
