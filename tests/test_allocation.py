@@ -12,6 +12,7 @@ import math
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -35,11 +36,12 @@ from tolalloc.costs import (
 from tolalloc.errors import SolverError
 from tolalloc.tolerances import Option, Process, ToleranceSpec
 
-#: Accuracy of a relaxation, solved by an interior point method (Clarabel at 1e-10) without the
-#: Newton polish that the smooth continuous programmes get.
-RELAX_RTOL = 1e-9
+#: Accuracy of a relaxation's optimum: it is solved by an interior-point method without the
+#: Newton polish that the smooth continuous programmes get, and the last accepted Clarabel
+#: attempt has Clarabel's default relative gap tolerance, 1e-8.
+RELAX_RTOL = 1e-8
 
-HYPOTHESIS = settings(max_examples=40, deadline=None,
+HYPOTHESIS = settings(max_examples=150, deadline=None,
                       suppress_health_check=[HealthCheck.too_slow])
 
 
@@ -223,9 +225,15 @@ def discrete_problem(draw: st.DrawFn) -> tuple[list[ToleranceSpec], list[Cut]]:
     specs = []
     for i in range(n):
         k = draw(st.integers(2, 4))
-        taus = draw(st.lists(st.sampled_from(TAUS), min_size=k, max_size=k))  # ties allowed
+        taus = sorted(draw(st.lists(st.sampled_from(TAUS), min_size=k, max_size=k,
+                                    unique=True)))
+        if draw(st.booleans()):  # a tie in tolerance
+            tie = draw(st.integers(1, k - 1))
+            taus[tie] = taus[tie - 1]
         costs = draw(st.lists(st.sampled_from(COSTS) | st.floats(0.1, 10.0), min_size=k,
                               max_size=k))
+        if draw(st.booleans()):  # a realistic catalogue: the tighter, the dearer
+            costs = sorted(costs, reverse=True)
         specs.append(options(f"p{i}", taus, costs))
     tight = np.array([s.tightest for s in specs])
     loose = np.array([s.loosest for s in specs])
@@ -238,7 +246,7 @@ def discrete_problem(draw: st.DrawFn) -> tuple[list[ToleranceSpec], list[Cut]]:
             coef[0] = 1.0
         probe = Cut(r, kind, coef, 1.0)
         lo_err, hi_err = probe.error(tight), probe.error(loose)
-        u = draw(st.floats(-0.3, 1.2))  # u < 0: even the tightest options break the cut
+        u = draw(st.floats(-0.2, 1.1))  # u < 0: even the tightest options break the cut
         limit = lo_err + u * (hi_err - lo_err) if hi_err > lo_err else lo_err * (1 + u)
         cuts.append(Cut(r, kind, coef, max(limit, 1e-6)))
     return specs, cuts
@@ -346,6 +354,10 @@ def test_relaxed_and_exact_equal_closed_form_on_a_reciprocal_catalogue() -> None
     assert exact.total_cost == pytest.approx(root**2 / L, rel=1e-9)
     assert exact.relaxed_cost == pytest.approx(root**2 / L, rel=RELAX_RTOL)
     assert exact.choices == ["o2", "o2", "o2"]
+    assert exact.lower_bound <= exact.total_cost
+    # exact discrete solutions report the relaxation's marginal costs, and say so
+    assert exact.marginal_cost_source == relaxed.marginal_cost_source == "relaxation"
+    assert exact.marginal_costs == pytest.approx(relaxed.marginal_costs, rel=1e-12)
 
 
 # ------------------------------------------------------------------------------------------
@@ -579,6 +591,8 @@ def test_exchange_continuous_matches_circle_closed_form() -> None:
     t_ref = L * cube / np.linalg.norm(cube)
     assert res.status == "optimal"
     assert res.solution.total_cost == pytest.approx(float(np.sum(b / t_ref)), rel=1e-7)
+    # the oracle accepts the radius to rtol = 1e-9, which pins the solution's angle only to
+    # ~sqrt(1e-9) ~ 3e-5 (the cost is flat to second order along the circle)
     np.testing.assert_allclose(res.solution.tolerances, t_ref, rtol=1e-4)
     assert math.hypot(*res.solution.tolerances) <= L * (1 + 1e-9)
     assert 1 < res.rounds < 200 and res.oracle_calls == len(calls) == res.rounds + 1
@@ -647,5 +661,5 @@ def test_highs_prints_nothing_on_stdout() -> None:
         assert sol.choices == ["x", "y"] or sol.choices == ["y", "x"], sol.choices
     """)
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True)
+                         check=True, cwd=Path(__file__).resolve().parents[1])
     assert out.stdout == ""

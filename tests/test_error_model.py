@@ -93,6 +93,7 @@ def random_femoral_points(problem, count: int, seed: int) -> np.ndarray:
 def test_builtin_toleranced_parameters_are_the_papers_vector(femoral) -> None:
     """Paper eq. 6: A = [la, lb, g1, b1, lc, lz2, ly2, g2, b2]; the sleeve is exact."""
     problem, model = femoral
+    assert problem.parameter("sleeve").tolerance is None
     assert model.toleranced_names == TOLERANCED
     assert [model.rows[i].name for i in rows_of(model, "twist_E")] == list(TWIST_ROWS)
     assert [model.rows[i].name for i in rows_of(model, "twist_F")] == list(TWIST_ROWS)
@@ -130,7 +131,7 @@ def test_sensitivity_in_file_units_equals_closed_forms(femoral, at) -> None:
     Length rows per angle parameter are mm/deg = (mm/rad) * pi/180; angle rows are deg/deg (or
     deg/mm, zero here), so they equal the rad/rad closed form.
     """
-    problem, model = femoral
+    problem, _ = femoral
     result = sensitivity(problem, at)
     document = result.to_dict()
     # The pose, read independently: bare numbers in mm / deg, unit strings by their unit.

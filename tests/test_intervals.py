@@ -101,7 +101,7 @@ def boxes(draw: st.DrawFn, n: int, n_box: int = 4, points: int = 4) -> tuple:
     lo = centres - widths / 2
     hi = centres + widths / 2
     random = draw(hnp.arrays(np.float64, (n_box, points, n), elements=st.floats(0.0, 1.0)))
-    corners = np.array(list(itertools.product([0.0, 1.0], repeat=n)) + [[0.5] * n])
+    corners = np.array([*itertools.product([0.0, 1.0], repeat=n), [0.5] * n])
     fr = np.concatenate([random, np.broadcast_to(corners, (n_box, *corners.shape))], axis=1)
     return lo, hi, fr
 
@@ -228,6 +228,39 @@ def test_outside_the_domain_gives_no_information_not_nan() -> None:
     assert np.all(lo == -np.inf) and np.all(hi == np.inf)
 
 
+JUMPS = {
+    "floor": ca.floor(x),
+    "ceil": ca.ceil(x),
+    "sign": ca.sign(x),
+    "not": ca.logic_not(x),
+    "lt": x < y,
+    "le": x <= y,
+    "eq": x == y,
+    "and": ca.logic_and(x, y),
+    "if_else": ca.if_else(x, 1, 0),
+    "atan2": ca.atan2(x, y),
+}
+
+
+@pytest.mark.parametrize("name", sorted(JUMPS))
+@settings(max_examples=25, deadline=None)
+@given(data=boxes(2, n_box=8))
+def test_smooth_boxes_have_no_jump_inside(name: str, data: tuple) -> None:
+    """Where ``with_smoothness`` says smooth, sampled values show no jump: the piecewise
+    constant operations take one value, atan2 no wrap-around (reference: casadi)."""
+    lo, hi, fr = data
+    fun = function_of(JUMPS[name], 2)
+    _, _, smooth = IntervalFunction(fun).with_smoothness(lo, hi)
+    pts = points_in(lo, hi, fr)
+    values = casadi_values(fun, pts.reshape(-1, 2)).reshape(pts.shape[0], -1)
+    spread = values.max(axis=1) - values.min(axis=1)
+    limit = np.pi if name == "atan2" else 0.0
+    assert np.all(spread[smooth] <= limit)
+    # and it is not vacuous: a box around the switch at 0 is reported
+    jumpy_lo, jumpy_hi = np.array([[-0.5, -0.5]]), np.array([[0.5, 0.5]])
+    assert not IntervalFunction(fun).with_smoothness(jumpy_lo, jumpy_hi)[2][0]
+
+
 # --- random compositions -------------------------------------------------------------------------
 
 UNARY_TREE = [ca.sin, ca.cos, ca.sqrt, lambda e: -e, lambda e: e**2, ca.fabs, ca.tanh, ca.atan]
@@ -267,7 +300,7 @@ def test_random_compositions_enclose_casadi(n: int, data: st.DataObject) -> None
     assert_encloses(function_of(expression, n), lo, hi, fr)
 
 
-# --- the exact real value (rational arithmetic) ----------------------------------------------------
+# --- the exact real value (rational arithmetic) ------------------------------------------------
 
 # Each rule takes the two variables and a constructor ``k`` of its constants: ``float`` for the
 # casadi graph, ``Fraction`` (the exact value of the same double) for the reference.
@@ -281,7 +314,9 @@ RATIONAL = [
 @pytest.mark.parametrize(("label", "rule"), RATIONAL)
 @settings(max_examples=25, deadline=None)
 @given(data=boxes(2, n_box=3, points=3))
-def test_rational_expressions_enclose_the_exact_value(label: str, rule: object, data: tuple) -> None:
+def test_rational_expressions_enclose_the_exact_value(
+    label: str, rule: object, data: tuple
+) -> None:
     lo, hi, fr = data
     expression = rule(x, y, float)  # type: ignore[operator]
     out_lo, out_hi = IntervalFunction(function_of(expression, 2))(lo, hi)

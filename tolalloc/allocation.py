@@ -21,52 +21,71 @@ Methods (and what each guarantees)
 tolerance of every parameter minimises every cut at once; the programme is feasible iff every
 cut is met there.
 
-*Continuous* parameters only (``kind == "continuous"``, or a processes class with one process):
-one convex programme, solved by Clarabel through cvxpy. Tolerances are scaled
-(``t_j = s_j x_j`` with ``s_j`` the geometric mean of the bounds), every cut is divided by its
-limit (resp. squared limit) and the objective by a typical cost, so that the solver works on
-numbers of order one. The power model uses cvxpy's exact power cone (``approx=False``), the
-exponential model the exponential cone. The returned point is projected onto the cuts by a
-uniform shrink of the free tolerances (of relative size ~1e-9) so that it meets every cut.
-Optimal to Clarabel's accuracy (tightened to 1e-10).
+*Presolve* (exact). An option is dropped when another one is at least as tight and at most as
+expensive (a tighter tolerance never violates a cut). Bound tightening: with every other
+parameter at its tightest, each cut bounds ``t_j`` from above; options and processes beyond that
+bound are dropped and continuous ranges clipped. A range that collapses to its tightest value
+(to 1e-9) becomes a constant -- the cut is then tight at the tightest point and leaves the
+programme no interior, which interior-point solvers cannot handle.
+
+*Continuous* parameters only (``kind == "continuous"``, or a processes class reduced to one
+process): one convex programme, solved by Clarabel through cvxpy. Tolerances are scaled
+(``t_j = s_j x_j``, ``s_j`` the geometric mean of the bounds), worst-case cuts are divided by
+their limit, rss cuts are written as one second-order cone each, ``||sqrt(c) t|| <= limit``, and
+the objective is divided by a typical cost, so that the solver works on numbers of order one.
+The power model uses cvxpy's exact power cone (``approx=False``), the exponential model the
+exponential cone. Clarabel is asked for 1e-10 and, should it only reach its reduced tolerances
+("AlmostSolved"), re-run at 1e-9 and at its defaults; an inaccurate result is never accepted.
+The interior-point solution then identifies the active cuts and bounds, and Newton's method on
+the KKT equations of that active set polishes tolerances and multipliers to machine precision;
+the polished point is kept only if it is a verified KKT point (multipliers >= 0, every other
+cut met, bounds respected). A final uniform shrink of the free tolerances (by ~1e-10 at most)
+makes the point meet every cut exactly.
 
 *Discrete* parameters (iso286, iso492, options), *processes*, and any mix with continuous
-parameters, mode ``"exact"``: outer approximation (Duran & Grossmann; Fletcher & Leyffer) with a
-mixed-integer linear master solved by HiGHS at zero optimality gap. Each discrete parameter is
-one-hot binaries ``z_jk`` with ``t_j = sum_k z_jk tau_jk`` and ``t_j^2 = sum_k z_jk tau_jk^2``
-(exact). A processes parameter is the disjunctive (perspective) formulation: binaries ``y_jp``,
-``t_j = sum_p t_jp``, ``y_jp lower_p <= t_jp <= y_jp upper_p`` and the cost epigraph of the
-perspective ``y f_p(t/y)``. Costs of continuous tolerances and the squares ``t_j^2`` of the rss
-cuts enter the master through tangent planes, which are valid under-estimators of these convex
-functions, so the master optimum is a lower bound of the exact optimum. Each iteration solves the
-master, then the convex sub-problem with the master's choices fixed (Clarabel), and adds tangent
-planes at both points (an assignment whose tightest point already violates a cut gets a
-"no-good" cut). The loop stops when the best feasible point's cost and the master bound agree to
-:data:`OA_RTOL` (1e-9 relative), or when the master's own point meets every cut and its true cost
-agrees with the bound to 1e-9. For discrete-only problems the master *is* the exact MILP; its
-choice is verified in exact arithmetic against every cut and excluded by a no-good cut if the
-solver's feasibility tolerance let it through. The result is therefore the exact optimum (to
-1e-9 relative) of the enumeration of every option and process combination.
+parameters, mode ``"exact"``: outer approximation (Duran & Grossmann) with a mixed-integer
+linear master solved by HiGHS at zero optimality gap (``mip_rel_gap = mip_abs_gap = 0``,
+feasibility tolerances 1e-10). Each discrete parameter is one-hot binaries ``z_jk`` with
+``t_j = sum_k z_jk tau_jk`` and ``t_j^2 = sum_k z_jk tau_jk^2`` (exact, so rss cuts stay
+linear). A processes parameter is the disjunctive (perspective) formulation: binaries ``y_jp``,
+``t_j = sum_p t_jp``, ``y_jp lower_p <= t_jp <= y_jp upper_p`` and an epigraph of the
+perspective ``y f_p(t/y)`` per process. Costs of continuous tolerances and the squares
+``t_j^2`` in rss cuts enter the master through tangent planes, valid under-estimators of these
+convex functions, so the master optimum is a lower bound of the exact optimum. Each iteration
+solves the master; if the master's own point meets every cut (to ``feasibility_rtol``) and its
+true cost equals the bound (to :data:`OA_RTOL`, 1e-9 relative) it is optimal. Otherwise the
+convex sub-problem with the master's choices fixed is solved as above (an assignment whose
+tightest point already breaks a cut gets a "no-good" cut), and tangent planes are added at the
+sub-problem's and the master's points. An assignment proposed a second time is excluded by a
+no-good cut: its exact value is known, so the loop is finite whatever the precision of the
+tangents. It stops when the best value found and the master bound agree to 1e-9 relative. For
+discrete-only problems the master *is* the exact MILP and its choice is verified against every
+cut in floating point. The result equals the enumeration of every option and process
+combination with every convex sub-problem solved exactly, to 1e-9 relative; ``lower_bound``
+reports the proven bound.
 
-Dominated options (an option at least as tight and at most as expensive exists) are removed
-first; this never changes the optimum, since a tighter tolerance never violates a cut.
-
-Mode ``"relaxed"``: every discrete catalogue becomes a continuous tolerance whose cost is the
-lower convex envelope of its (non-dominated) options ``(tau_k, cost_k)`` -- an epigraph of
-affine pieces; every processes class becomes the convex hull of the union of its processes'
-epigraphs (the same perspective formulation with ``y_jp`` in ``[0, 1]``), i.e. the greatest
-convex function below the cheapest process able to hold ``t``. Both are lower bounds of the true
-costs at every tolerance the exact problem can choose, and the feasible tolerances are the same,
-so the relaxed optimum is a lower bound of the exact optimum. It is solved by Clarabel.
+Mode ``"relaxed"``: every discrete catalogue becomes a continuous tolerance in
+``[tightest, loosest]`` whose cost is the lower convex envelope of its (non-dominated) options
+``(tau_k, cost_k)`` -- an epigraph of affine pieces; every processes class becomes the convex
+hull of the union of its processes' epigraphs (the perspective formulation with ``y_jp`` in
+``[0, 1]``), i.e. the greatest convex function below the cheapest process able to hold ``t``,
+over the union of the ranges. Both lie below the true cost at every tolerance the exact problem
+can choose, and the feasible tolerances are the same, so the relaxed optimum is a lower bound of
+the exact optimum (to the accuracy of the interior-point solution, ~1e-9 relative; a relaxation
+gets no Newton polish). Bound tightening only narrows the relaxed ranges, which changes nothing
+of the relaxed optimum. In mode exact the relaxation is solved too (``relaxed_cost``).
 
 Marginal costs
 --------------
-From the duals of the convex programme (the continuous programme itself, or the relaxation when
-the problem has discrete parameters; for continuous and processes parameters in mode exact, the
-convex sub-problem at the optimal process choice). For a worst-case cut with multiplier
-``lambda`` (in cost per limit unit) the marginal cost is ``lambda``; for an rss cut
-``sum c t^2 <= L^2`` it is ``2 L lambda``. A requirement's marginal cost is the sum over its cuts:
-``-d(total cost)/d(limit) >= 0``, the cost saved per unit the limit is relaxed.
+From the duals of the convex programme: the programme itself when every parameter is
+continuous; the relaxation when the problem has discrete parameters
+(``marginal_cost_source = "relaxation"``: the exact optimum of a discrete problem is a step
+function of the limits); the convex sub-problem at the optimal process choice for continuous and
+processes parameters (``"exact"``). For a worst-case cut with multiplier ``lambda`` (cost per
+limit unit) the marginal cost is ``lambda``; for an rss cut ``sum c t^2 <= L^2`` with multiplier
+``lambda`` it is ``2 L lambda``; the solver's scaling is undone. ``cut_duals`` holds these per
+cut, ``marginal_costs`` their sum per requirement: ``-d(total cost)/d(limit) >= 0``, the cost
+saved per unit the limit is relaxed.
 """
 
 from __future__ import annotations
@@ -102,7 +121,11 @@ FEASIBILITY_RTOL = 1e-9
 OA_RTOL = 1e-9
 
 _OA_MAX_ITERATIONS = 400
-_CLARABEL_TIGHT = {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10, "max_iter": 400}
+_CLARABEL_ATTEMPTS = (
+    {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10, "max_iter": 400},
+    {"tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9, "tol_feas": 1e-9, "max_iter": 400},
+    {},
+)
 _HIGHS_OPTIONS = {"mip_rel_gap": 0.0, "mip_abs_gap": 0.0, "mip_feasibility_tolerance": 1e-10,
                   "primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10,
                   "output_flag": False}
@@ -199,7 +222,8 @@ class ProgrammeSolution:
     cut_duals
         Marginal cost of each cut, aligned with the input cuts [cost per output unit], or None.
     lower_bound
-        Proven lower bound of the optimum (the outer-approximation bound, or the relaxation).
+        Lower bound of the optimum: the outer-approximation bound (exact choices), else the
+        convex programme's optimum (to solver accuracy).
     cut_values
         The error of every cut at ``tolerances`` (``sum c t``, resp. ``sqrt(sum c t^2)``).
     violated_cuts
@@ -529,14 +553,26 @@ def _quiet_highs() -> None:
 
 
 def _solve(problem: Any, solver: str) -> None:
-    """Solve a cvxpy problem with Clarabel or HiGHS; raise SolverError unless optimal/infeasible."""
+    """Solve a cvxpy problem with Clarabel or HiGHS; raise SolverError unless optimal/infeasible.
+
+    Clarabel is first asked for 1e-10 (gap and feasibility); if it only reaches its reduced
+    tolerances ("AlmostSolved") the same compiled data is solved again at 1e-9, then at its
+    defaults (1e-8), and only a fully solved result is handed back to cvxpy -- an inaccurate
+    one is never accepted.
+    """
     import cvxpy as cp
 
     try:
         if solver == "CLARABEL":
-            problem.solve(solver=cp.CLARABEL, **_CLARABEL_TIGHT)
-            if problem.status == cp.OPTIMAL_INACCURATE:  # fall back to Clarabel's defaults
-                problem.solve(solver=cp.CLARABEL)
+            data, chain, inverse = problem.get_problem_data(cp.CLARABEL, solver_opts={})
+            raw = None
+            for options in _CLARABEL_ATTEMPTS:
+                raw = chain.solve_via_data(problem, data, False, False, dict(options))
+                if str(raw.status) in ("Solved", "PrimalInfeasible", "DualInfeasible"):
+                    break
+            else:
+                raise SolverError(f"Clarabel returned status {str(raw.status)!r}")
+            problem.unpack_results(raw, chain, inverse)
         else:
             _quiet_highs()
             problem.solve(solver=cp.HIGHS, **_HIGHS_OPTIONS)
@@ -682,7 +718,9 @@ def _model_derivatives(models: Sequence[CostModel], t: np.ndarray
     d2 = np.empty(len(models))
     for j, model in enumerate(models):
         k = _power_k(model)
-        if k is not None:
+        if model.b == 0:
+            f[j], d1[j], d2[j] = model.a, 0.0, 0.0
+        elif k is not None:
             v = model.b * t[j] ** (-k)
             f[j], d1[j], d2[j] = model.a + v, -k * v / t[j], k * (k + 1) * v / t[j] ** 2
         else:
@@ -699,84 +737,132 @@ def _kkt_polish(models: Sequence[CostModel], s: np.ndarray, lo: np.ndarray, hi: 
     """Newton's method on the KKT equations of the active set that the interior point found.
 
     Works in the solver's scaled space (``x = t / s``, rows ``As x <= rw``, ``Qs x^2 <= rr``,
-    objective ``sum f(s x) / c0``). Returns ``(x, mu_w, mu_r)`` to machine precision, or None if
-    the active set is not confirmed (a multiplier or bound multiplier of the wrong sign, an
-    inactive row violated, a free variable out of its bounds): the caller then keeps the
-    interior-point solution.
+    objective ``sum f(s x) / c0``). The active set (cuts and bounds) is guessed from the
+    interior-point solution and corrected by a few primal-dual active-set passes (a variable
+    leaving its box is fixed at the bound, a violated cut joins, a negative multiplier leaves).
+    Returns ``(x, mu_w, mu_r)`` to machine precision when the final point is a verified KKT
+    point, else None: the caller then keeps the interior-point solution.
     """
     xl, xu = lo / s, hi / s
-    mw, mr = len(rw), len(rr)
+    n = x0.size
     mu_all = np.concatenate([mu_w, mu_r])
-    top = float(np.max(mu_all)) if mu_all.size else 0.0
-    slack_w = rw - As @ x0
-    slack_r = rr - Qs @ (x0 * x0)
-    act_w = np.flatnonzero((mu_w > 1e-7 * top) & (slack_w < 1e-6))
-    act_r = np.flatnonzero((mu_r > 1e-7 * top) & (slack_r < 1e-6))
+    # multipliers of a normalised programme are of order one; below 1e-6 all are noise
+    top = max(float(np.max(mu_all)) if mu_all.size else 0.0, 1e-6)
+    # interior-point indicator: a row is active when its multiplier exceeds its slack
+    act_w = set(np.flatnonzero(mu_w / top > np.maximum(rw - As @ x0, 0.0)).tolist())
+    act_r = set(np.flatnonzero(mu_r / top > np.maximum(rr - Qs @ (x0 * x0), 0.0)).tolist())
     at_lo = x0 <= xl * (1 + 1e-7)
     at_hi = (x0 >= xu * (1 - 1e-7)) & ~at_lo
-    free = np.flatnonzero(~at_lo & ~at_hi)
-    x = np.where(at_lo, xl, np.where(at_hi, xu, x0))
-    lam_w = mu_w[act_w].copy()
-    lam_r = mu_r[act_r].copy()
-    nf, na = free.size, act_w.size + act_r.size
-    if nf == 0 or na > nf:
-        return None
+    x = np.clip(x0, xl, xu)
+    lam_w, lam_r = mu_w.copy(), mu_r.copy()
 
-    def grads(xv: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def derivs(xv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         _, d1, d2 = _model_derivatives(models, xv * s)
-        G = np.vstack([As[act_w], 2.0 * Qs[act_r] * xv]) if na else np.zeros((0, xv.size))
-        return d1 * s / c0, d2 * s * s / c0, G
+        return d1 * s / c0, d2 * s * s / c0
 
-    def residual(xv: np.ndarray, lam: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-        g1, _, G = grads(xv)
-        r1 = (g1 + lam @ G)[free]
-        r2 = np.concatenate([As[act_w] @ xv - rw[act_w], Qs[act_r] @ (xv * xv) - rr[act_r]])
-        size = max(float(np.max(np.abs(g1[free]))), 1e-300)
-        err = max(float(np.max(np.abs(r1), initial=0.0)) / size,
-                  float(np.max(np.abs(r2), initial=0.0)))
-        return r1, r2, err
+    def newton(x: np.ndarray, free: np.ndarray, aw: np.ndarray, ar: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        x = np.where(at_lo, xl, np.where(at_hi, xu, x))
+        lw, lr = lam_w[aw].copy(), lam_r[ar].copy()
+        nf, na = free.size, aw.size + ar.size
+        if na > nf:
+            return None
+        for _ in range(40):
+            g1, g2 = derivs(x)
+            G = np.vstack([As[aw], 2.0 * Qs[ar] * x]) if na else np.zeros((0, n))
+            lam = np.concatenate([lw, lr])
+            r1 = (g1 + lam @ G)[free]
+            r2 = np.concatenate([As[aw] @ x - rw[aw], Qs[ar] @ (x * x) - rr[ar]])
+            size = max(float(np.max(np.abs(g1[free]), initial=0.0)), 1e-300)
+            err = max(float(np.max(np.abs(r1), initial=0.0)) / size,
+                      float(np.max(np.abs(r2), initial=0.0)))
+            if err < 1e-14 or nf == 0:
+                return x, lw, lr
+            H = np.diag(g2[free] + (2.0 * lr @ Qs[ar][:, free] if ar.size else 0.0))
+            GF = G[:, free]
+            K = np.block([[H, GF.T], [GF, np.zeros((na, na))]])
+            try:
+                step = np.linalg.solve(K, -np.concatenate([r1, r2]))
+            except np.linalg.LinAlgError:
+                return None
+            if not np.all(np.isfinite(step)):
+                return None
+            dx = step[:nf]
+            alpha = 1.0
+            while np.any(x[free] + alpha * dx <= 0.5 * x[free]) and alpha > 1e-6:
+                alpha /= 2  # stay in the domain t > 0 of the cost models
+            if np.any(x[free] + alpha * dx <= 0):
+                return None
+            x = x.copy()
+            x[free] += alpha * dx
+            lw = lw + alpha * step[nf: nf + aw.size]
+            lr = lr + alpha * step[nf + aw.size:]
+        return x if err < 1e-11 else None, lw, lr  # type: ignore[return-value]
 
-    for _ in range(30):
-        g1, g2, G = grads(x)
-        lam = np.concatenate([lam_w, lam_r])
-        r1, r2, err = residual(x, lam)
-        if err < 1e-14:
-            break
-        H = np.diag(g2[free] + (2.0 * lam_r @ Qs[act_r][:, free] if act_r.size else 0.0))
-        GF = G[:, free]
-        K = np.block([[H, GF.T], [GF, np.zeros((na, na))]])
-        try:
-            step = np.linalg.solve(K, -np.concatenate([r1, r2]))
-        except np.linalg.LinAlgError:
+    g1_0, g2_0 = derivs(x)
+    # a tolerance whose cost is flat (an exponential cost far in its tail) has no unique optimum
+    # unless a cut holds it; it is parked at the interior-point value
+    flat_scale = max(float(np.max(np.abs(g1_0))), 1e-300)
+    parked = (np.abs(g1_0) <= 1e-12 * flat_scale) & (g2_0 <= 1e-12 * flat_scale)
+    start = x.copy()
+    for _ in range(min(40, 2 * (n + len(rw) + len(rr)) + 2)):
+        free = np.flatnonzero(~at_lo & ~at_hi & ~parked)
+        aw = np.array(sorted(act_w), dtype=int)
+        ar = np.array(sorted(act_r), dtype=int)
+        out = newton(start, free, aw, ar)
+        if out is None or out[0] is None:
             return None
-        if not np.all(np.isfinite(step)):
-            return None
-        dx = step[:nf]
-        alpha = 1.0
-        while np.any(x[free] + alpha * dx <= 0) and alpha > 1e-6:
-            alpha /= 2
-        x[free] += alpha * dx
-        lam_w += alpha * step[nf: nf + act_w.size]
-        lam_r += alpha * step[nf + act_w.size:]
-    g1, _, G = grads(x)
-    lam = np.concatenate([lam_w, lam_r])
-    if residual(x, lam)[2] > 1e-11:
-        return None
-    scale = max(1.0, top)
-    bound_mult = g1 + lam @ G  # = multiplier of x >= xl (at_lo) or -(multiplier of x <= xu)
-    ok = (
-        np.all(lam >= -1e-9 * scale)
-        and np.all(x[free] >= xl[free] * (1 - 1e-12)) and np.all(x[free] <= xu[free] * (1 + 1e-12))
-        and np.all(bound_mult[at_lo] >= -1e-9 * scale) and np.all(bound_mult[at_hi] <= 1e-9 * scale)
-        and np.all(As @ x <= rw + 1e-12) and np.all(Qs @ (x * x) <= rr + 1e-12)
-    )
-    if not ok:
-        return None
-    out_w = np.zeros(mw)
-    out_r = np.zeros(mr)
-    out_w[act_w] = np.maximum(lam_w, 0.0)
-    out_r[act_r] = np.maximum(lam_r, 0.0)
-    return np.clip(x, xl, xu), out_w, out_r
+        x, lw, lr = out
+        lam_w[:] = 0.0
+        lam_r[:] = 0.0
+        lam_w[aw] = lw
+        lam_r[ar] = lr
+        g1, _ = derivs(x)
+        grad = g1 + lam_w @ As + lam_r @ (2.0 * Qs * x)  # = bound multiplier at a lower bound
+        tol = 1e-9 * max(1.0, top)
+        # the worst violation of the KKT conditions, corrected one at a time
+        worst, fix = 0.0, None
+        for j in free:  # a free variable that left its box is fixed at the bound
+            if x[j] < xl[j] * (1 - 1e-12) and (xl[j] - x[j]) / xl[j] > worst:
+                worst, fix = (xl[j] - x[j]) / xl[j], ("lo", j)
+            elif x[j] > xu[j] * (1 + 1e-12) and (x[j] - xu[j]) / xu[j] > worst:
+                worst, fix = (x[j] - xu[j]) / xu[j], ("hi", j)
+        for j in np.flatnonzero(at_lo | at_hi):  # a bound pushing the wrong way is released
+            v = -grad[j] if at_lo[j] else grad[j]
+            if v > tol and v / max(top, 1.0) > worst:
+                worst, fix = v / max(top, 1.0), ("free", j)
+        viol_w = As @ x - rw
+        viol_r = Qs @ (x * x) - rr
+        for q in np.flatnonzero(viol_w > 1e-12):
+            if q not in act_w and viol_w[q] > worst:
+                worst, fix = viol_w[q], ("row_w", q)
+        for q in np.flatnonzero(viol_r > 1e-12):
+            if q not in act_r and viol_r[q] > worst:
+                worst, fix = viol_r[q], ("row_r", q)
+        for q, v in zip(aw, lw, strict=True):
+            if v < -tol and -v / max(top, 1.0) > worst:
+                worst, fix = -v / max(top, 1.0), ("drop_w", q)
+        for q, v in zip(ar, lr, strict=True):
+            if v < -tol and -v / max(top, 1.0) > worst:
+                worst, fix = -v / max(top, 1.0), ("drop_r", q)
+        if fix is None:
+            return np.clip(x, xl, xu), np.maximum(lam_w, 0.0), np.maximum(lam_r, 0.0)
+        what, k = fix
+        if what == "lo":
+            at_lo[k] = True
+        elif what == "hi":
+            at_hi[k] = True
+        elif what == "free":
+            at_lo[k] = at_hi[k] = False
+        elif what == "row_w":
+            act_w.add(int(k))
+        elif what == "row_r":
+            act_r.add(int(k))
+        elif what == "drop_w":
+            act_w.discard(int(k))
+        else:
+            act_r.discard(int(k))
+    return None
 
 
 def _solve_convex(blocks: Sequence[_Block], A: np.ndarray, Q: np.ndarray,
@@ -1479,19 +1565,33 @@ def solve_programme(
     relaxed_cost = float(cost_r.sum())
     weight_map = {b.param: w for b, w in zip(blocks, weights, strict=True)}
 
-    if mode == "relaxed" or not has_choices:
+    if mode == "relaxed":
         per_req, per_cut = _marginals(prep, mu_wc, mu_rss)
-        relaxed_any = mode == "relaxed" and (has_discrete or has_processes)
         source: Literal["exact", "relaxation"] = (
-            "relaxation" if relaxed_any or has_discrete else "exact")
+            "relaxation" if has_discrete or has_processes else "exact")
         return ProgrammeSolution(
             status="optimal", tolerances=t_r, choices=_relaxed_choices(prep, t_r, weight_map),
             costs=cost_r, total_cost=relaxed_cost, marginal_costs=per_req,
             marginal_cost_source=source, relaxed_cost=relaxed_cost, cut_duals=per_cut,
             lower_bound=relaxed_cost, cut_values=cut_errors(cuts, t_r))
 
-    oa = _OuterApproximation(prep, t_r, relaxed_cost)
-    t, cost, choices, lower, sub_wc, sub_rss = oa.run()
+    if not has_choices:
+        # every option and process is decided (by presolve): one convex programme
+        exact_blocks = [_Block(p.index, "cont", p.tightest, p.loosest, p.scale, model=p.model)
+                        for p in prep.params if p.kind == "cont"]
+        exact_fixing = _const_fixing(prep)
+        same = (all(b.kind == "cont" for b in blocks) and len(blocks) == len(exact_blocks)
+                and np.array_equal(fixing.t, exact_fixing.t)
+                and np.array_equal(fixing.cost, exact_fixing.cost))
+        if same:
+            t, cost, sub_wc, sub_rss = t_r, cost_r, mu_wc, mu_rss
+        else:
+            t, cost, sub_wc, sub_rss, _ = _convex_on(prep, exact_blocks, exact_fixing)
+        choices = [p.choice for p in prep.params]
+        lower = relaxed_cost
+    else:
+        oa = _OuterApproximation(prep, t_r, relaxed_cost)
+        t, cost, choices, lower, sub_wc, sub_rss = oa.run()
     if has_discrete:
         per_req, per_cut = _marginals(prep, mu_wc, mu_rss)
         source = "relaxation"
@@ -1501,7 +1601,7 @@ def solve_programme(
     return ProgrammeSolution(
         status="optimal", tolerances=t, choices=choices, costs=cost,
         total_cost=float(cost.sum()), marginal_costs=per_req, marginal_cost_source=source,
-        relaxed_cost=relaxed_cost, cut_duals=per_cut, lower_bound=lower,
+        relaxed_cost=relaxed_cost, cut_duals=per_cut, lower_bound=min(lower, float(cost.sum())),
         cut_values=cut_errors(cuts, t))
 
 

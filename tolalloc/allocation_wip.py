@@ -28,7 +28,7 @@ from .analysis import (
 from .errormodel import Component, ErrorModel, error_model, poses_to_points
 from .errors import InfeasibleError, ProblemError
 from .problem import Problem, Requirement
-from .programme import Cut, ExchangeResult, exchange
+from .allocation import Cut, ExchangeResult, exchange
 
 Mode = Literal["exact", "relaxed"]
 RTOL = 1e-9  #: Relative violation below which a requirement counts as met.

@@ -250,6 +250,43 @@ class WorkspaceMaxima:
     poses: NDArray  # (K, n_motion)
 
 
+def search_dependencies(
+    problem: Problem, model: ErrorModel, components: Sequence[Component], *, trials: int = 4
+) -> list[tuple[int, ...]]:
+    """Motion variables (positions in the motion list) each component's Jacobian varies with.
+
+    Structural dependency (CasADi's expression graph) is refined numerically: a variable whose
+    change leaves the component's rows unchanged to round-off at several random poses is left
+    out of the search (e.g. the lead screws of a line between two points that they translate
+    alike, which the graph cannot cancel). Only the search uses this; the proven bound of
+    :mod:`tolalloc.certification` works on the structural dependencies.
+    """
+    lower, upper = motion_box(problem)
+    d = len(lower)
+    if d == 0:
+        return [() for _ in components]
+    rng = np.random.default_rng(12345)
+    base = lower + rng.random((trials, d)) * (upper - lower)
+    moved = np.repeat(base[:, None, :], d, axis=1)
+    steps = (0.1 + 0.4 * rng.random((trials, d))) * (upper - lower)
+    for i in range(d):
+        moved[:, i, i] = np.where(base[:, i] + steps[:, i] <= upper[i], base[:, i] + steps[:, i],
+                                  base[:, i] - steps[:, i])
+    poses = np.concatenate([base, moved.reshape(-1, d)])
+    jacobian = model.jacobian(poses_to_points(problem, poses))
+    at_base = jacobian[:trials]
+    at_moved = jacobian[trials:].reshape(trials, d, *jacobian.shape[1:])
+    out = []
+    for component in components:
+        rows = list(component.rows)
+        scale = np.abs(at_base[:, rows]).max(initial=0.0) + np.abs(at_moved[:, :, rows]).max(
+            initial=0.0)
+        change = np.abs(at_moved[:, :, rows] - at_base[:, None, rows]).max(axis=(0, 2, 3))
+        structural = model.component_dependencies(component)
+        out.append(tuple(k for k in structural if change[k] > 1e-12 * max(scale, 1e-300)))
+    return out
+
+
 def workspace_maxima(
     problem: Problem,
     model: ErrorModel,
@@ -270,8 +307,9 @@ def workspace_maxima(
     poses = np.repeat(nominal_pose[None, :], len(targets), axis=0)
     # Search each group of targets over the sub-box of the motion variables it depends on.
     groups: dict[tuple[int, ...], list[int]] = {}
-    for k, (component, _) in enumerate(targets):
-        groups.setdefault(model.component_dependencies(component), []).append(k)
+    dependencies_of = search_dependencies(problem, model, [c for c, _ in targets])
+    for k, dependencies in enumerate(dependencies_of):
+        groups.setdefault(dependencies, []).append(k)
     for dependencies, members in groups.items():
         group = [targets[k] for k in members]
         methods: dict[str, list[int]] = {}

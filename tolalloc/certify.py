@@ -32,17 +32,22 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import Literal, overload
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
+    "CentredEnclosure",
     "CertifiedMaximum",
+    "JacobianEnclosure",
     "certified_maxima",
     "certified_maximum",
     "direction_grid",
     "scalar_worst_case_bounds",
+    "scalar_worst_case_bounds_centred",
     "vector_worst_case_bounds",
+    "vector_worst_case_bounds_centred",
 ]
 
 _EPS = float(np.finfo(np.float64).eps)
@@ -222,9 +227,7 @@ def direction_grid(subdivisions: int = 8) -> tuple[FloatArray, float]:
     w = np.stack([i, j, nu - i - j], axis=1) / nu  # (P, 3) barycentric weights
     points = np.einsum("pk,fkc->fpc", w, np.stack([a, b, c], axis=1)).reshape(-1, 3)
     points /= np.linalg.norm(points, axis=1, keepdims=True)
-    tris = (local_tris[None, :, :] + (np.arange(len(faces)) * i.size)[:, None, None]).reshape(
-        -1, 3
-    )
+    tris = (local_tris[None, :, :] + (np.arange(len(faces)) * i.size)[:, None, None]).reshape(-1, 3)
     # Merge the copies of vertices shared by neighbouring faces (distinct vertices are at
     # least ~0.5 / nu apart, copies agree to ~1e-16).
     key = np.round(points * 1e9).astype(np.int64)
@@ -342,6 +345,11 @@ class CentredEnclosure:
         Enclosure of ``dJ/dq`` over each box, ``(N, R, n, d)``.
     radius
         Half widths [motion units], ``(N, d)``: each box lies in ``centre +- radius``.
+    smooth
+        ``(N,)``: where the mean value theorem may be used (no operation of ``J`` or of its
+        derivative can jump inside the box, see
+        :meth:`tolalloc.intervals.IntervalFunction.with_smoothness`); None means everywhere.
+        Elsewhere the centred bounds are the natural ones.
     """
 
     box_lower: FloatArray
@@ -351,6 +359,7 @@ class CentredEnclosure:
     gradient_lower: FloatArray
     gradient_upper: FloatArray
     radius: FloatArray
+    smooth: NDArray[np.bool_] | None = None
 
 
 def _mid_rad(lo: FloatArray, hi: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -382,10 +391,11 @@ class JacobianEnclosure:
     Notes
     -----
     The centred form relies on the mean value theorem entry by entry,
-    ``J(x) in J(c) + [dJ/dq](box) (x - c)``, valid where ``J`` is Lipschitz and casadi's
-    derivative of each operation encloses its generalised derivative (true of the smooth
-    operations, ``fabs``/``sign`` and the ``fmin``/``fmax`` switches); at a singularity the
-    derivative enclosure is unbounded and the centred bounds fall back to the natural ones.
+    ``J(x) in J(c) + [dJ/dq](box) (x - c)``.  It is used only on boxes where no operation of
+    ``J`` or of its casadi derivative can change branch (``floor``, ``sign``, comparisons,
+    ``if_else``, the ``atan2`` branch cut, the ``fabs``/``fmin``/``fmax`` kinks through their
+    derivatives) and the derivative enclosure is bounded (no pole or infinite slope): there
+    ``J`` is continuously differentiable.  Elsewhere the centred bounds are the natural ones.
     """
 
     def __init__(self, function: object, n_tol: int) -> None:
@@ -426,7 +436,7 @@ class JacobianEnclosure:
         hi = np.atleast_2d(np.asarray(upper, dtype=np.float64))
         centre, radius = _mid_rad(lo, hi)
         c_lo, c_hi = self._jacobian(centre, centre)
-        b_lo, b_hi = self._combined(lo, hi)
+        b_lo, b_hi, smooth = self._combined.with_smoothness(lo, hi)
         m, d, n_box = self.n_rows * self.n_tol, self.n_motion, lo.shape[0]
 
         def gradient(flat: FloatArray) -> FloatArray:
@@ -441,6 +451,7 @@ class JacobianEnclosure:
             gradient_lower=gradient(b_lo),
             gradient_upper=gradient(b_hi),
             radius=radius,
+            smooth=np.asarray(smooth, dtype=bool),
         )
 
 
@@ -456,6 +467,8 @@ def _centred_parts(
     finite = np.all(np.isfinite(c_lo) & np.isfinite(c_hi), axis=(1, 2)) & np.all(
         np.isfinite(g_lo) & np.isfinite(g_hi), axis=(1, 2, 3)
     )
+    if enc.smooth is not None:
+        finite &= np.asarray(enc.smooth, dtype=bool)
     f3 = finite[:, None, None]
     a, a_rad = _mid_rad(np.where(f3, c_lo, 0.0), np.where(f3, c_hi, 0.0))
     gm, g_rad = _mid_rad(np.where(f3[..., None], g_lo, 0.0), np.where(f3[..., None], g_hi, 0.0))
@@ -466,9 +479,33 @@ def _centred_parts(
     return a, remainder, gm, g_rad, r, finite
 
 
+@overload
 def scalar_worst_case_bounds_centred(
-    enclosure: CentredEnclosure, t: ArrayLike, rows: Sequence[int] | ArrayLike
-) -> FloatArray:
+    enclosure: CentredEnclosure,
+    t: ArrayLike,
+    rows: Sequence[int] | ArrayLike,
+    *,
+    slopes: Literal[False] = False,
+) -> FloatArray: ...
+
+
+@overload
+def scalar_worst_case_bounds_centred(
+    enclosure: CentredEnclosure,
+    t: ArrayLike,
+    rows: Sequence[int] | ArrayLike,
+    *,
+    slopes: Literal[True],
+) -> tuple[FloatArray, NDArray[np.int8]]: ...
+
+
+def scalar_worst_case_bounds_centred(
+    enclosure: CentredEnclosure,
+    t: ArrayLike,
+    rows: Sequence[int] | ArrayLike,
+    *,
+    slopes: bool = False,
+) -> FloatArray | tuple[FloatArray, NDArray[np.int8]]:
     """Upper bounds of ``f_r`` over each box by the centred form, never above the natural ones.
 
     With ``J_j(x) = a_j + g_j . (x - c) + e_j`` (``a`` the centre value, ``g`` the gradient
@@ -479,6 +516,11 @@ def scalar_worst_case_bounds_centred(
     + sum_i r_i |sum_(fixed) t_j sign(a_j) g_ji|``.  Its excess over the true maximum shrinks
     quadratically with the box size (the natural bound's linearly).
 
+    Slopes: where no term can change sign, ``f_r`` is smooth on the box with
+    ``df_r/dq_i in sum_j t_j sign(a_j) [dJ_rj/dq_i](box)``; an enclosure excluding 0 proves
+    ``f_r`` strictly monotone in ``q_i`` (for the monotonicity test of
+    :func:`certified_maxima`).
+
     Parameters
     ----------
     enclosure
@@ -487,11 +529,14 @@ def scalar_worst_case_bounds_centred(
         Tolerances [parameter unit], ``(n,)``, ``>= 0``.
     rows
         Scalar component rows, length ``R'``.
+    slopes
+        Also return the proven slope signs.
 
     Returns
     -------
-    NDArray[np.float64]
-        ``min(natural, centred)`` bounds [error unit], shape ``(N, R')``.
+    NDArray[np.float64] or tuple
+        ``min(natural, centred)`` bounds [error unit], shape ``(N, R')``; with ``slopes``,
+        also ``(N, R', d)`` int8 in ``{-1, 0, +1}`` (+1: proven strictly increasing).
     """
     tt = _tolerances(t)
     natural = scalar_worst_case_bounds(enclosure.box_lower, enclosure.box_upper, tt, rows)
@@ -499,10 +544,10 @@ def scalar_worst_case_bounds_centred(
     used = tt > 0
     tu = tt[used]
     n = tu.size
+    d = np.shape(enclosure.radius)[1]
     if n == 0:
-        return natural
-    a, e, gm, _, r, finite = _centred_parts(enclosure, idx, used)
-    d = r.shape[1]
+        return (natural, np.zeros((*natural.shape, d), np.int8)) if slopes else natural
+    a, e, gm, g_rad, r, finite = _centred_parts(enclosure, idx, used)
     lin = _up_sum(np.einsum("brjd,bd->brj", np.abs(gm), r), d)
     fixed = np.abs(a) > _up_sum(lin + e, 2)
     signs = np.where(fixed, np.sign(a), 0.0)
@@ -515,7 +560,15 @@ def scalar_worst_case_bounds_centred(
         np.any((a != 0) | (e != 0) | (gm != 0).any(-1), axis=-1), _TINY, 0.0
     )
     centred = np.where(finite[:, None], centred, np.inf)
-    return np.minimum(natural, centred)
+    bounds = np.minimum(natural, centred)
+    if not slopes:
+        return bounds
+    # |df/dq_i - signed_i| <= sum_j t_j g_rad_ji (+ rounding of signed_i)
+    spread = _up_sum(np.einsum("brjd,j->brd", g_rad, tu), n) + signed_err
+    spread = _up_sum(spread, 2)
+    smooth = (finite[:, None] & np.all(fixed, axis=2))[:, :, None]
+    sign = np.where(smooth & (signed > spread), 1, np.where(smooth & (-signed > spread), -1, 0))
+    return bounds, sign.astype(np.int8)
 
 
 def vector_worst_case_bounds_centred(
@@ -679,7 +732,7 @@ def _as_columns(values: ArrayLike, n_rows: int, k: int, what: str) -> FloatArray
 
 
 def certified_maxima(
-    interval_bounds: Callable[[FloatArray, FloatArray], ArrayLike],
+    interval_bounds: Callable[[FloatArray, FloatArray], object],
     point_values: Callable[[FloatArray], ArrayLike],
     lower: ArrayLike,
     upper: ArrayLike,
@@ -702,11 +755,20 @@ def certified_maxima(
     bounds the ``2 * batch`` children with ONE call of ``interval_bounds`` and evaluates their
     midpoints with one call of ``point_values``.
 
+    Monotonicity (optional): ``interval_bounds`` may also return proven slope signs.  A box on
+    which objective ``k`` is strictly increasing in ``q_i`` holds no maximiser of it unless its
+    upper face ``q_i = hi_i`` lies on the boundary of the motion box (a maximiser ``x`` inside
+    would be beaten by ``x + e e_i``): it is dropped for ``k``, or, on the boundary, replaced by
+    that face (one dimension less).  Likewise for decreasing.  Every maximiser therefore stays
+    in a kept box, and ``bound`` stays proven.
+
     Parameters
     ----------
     interval_bounds
-        ``(box_lower (M, d), box_upper (M, d)) -> (M, K)`` upper bounds of each objective over
-        each box [objective units].
+        ``(box_lower (M, d), box_upper (M, d)) -> bounds (M, K)`` upper bounds of each
+        objective over each box [objective units], or ``-> (bounds, slopes)`` with ``slopes``
+        ``(M, K, d)`` in ``{-1, 0, +1}``: ``+1`` (``-1``) only where the objective is proven
+        strictly increasing (decreasing) in that variable on the whole closed box.
     point_values
         ``points (M, d) -> (M, K)`` values at the points (exact, or lower bounds attained there).
     lower, upper
@@ -738,23 +800,20 @@ def certified_maxima(
     d = lo0.size
     if batch < 1 or max_boxes < 1:
         raise ValueError("batch and max_boxes must be positive")
-    root_ub = np.asarray(interval_bounds(lo0[None, :], hi0[None, :]), dtype=np.float64)
-    k = int(n_objectives) if n_objectives is not None else int(np.size(root_ub))
-    root_ub = _clean_bounds(_as_columns(root_ub.reshape(1, -1), 1, k, "interval_bounds"))
-    centre = 0.5 * lo0 + 0.5 * hi0
-    inc = _as_columns(np.asarray(point_values(centre[None, :])).reshape(1, -1), 1, k, "point_values")[0]
-    inc = np.where(np.isnan(inc), -np.inf, inc)
-    inc_point = np.tile(centre, (k, 1))
+    width0 = hi0 - lo0
+    splittable = width0 > 0
+    state = _Search(interval_bounds, point_values, lo0, hi0, n_objectives)
+    k = state.k
     if best_values is not None:
         given = np.asarray(best_values, dtype=np.float64).reshape(k)
         points = (
             np.asarray(best_points, dtype=np.float64).reshape(k, d)
             if best_points is not None
-            else np.tile(centre, (k, 1))
+            else np.tile(0.5 * lo0 + 0.5 * hi0, (k, 1))
         )
-        better = given > inc
-        inc = np.where(better, given, inc)
-        inc_point[better] = points[better]
+        better = given > state.inc
+        state.inc = np.where(better, given, state.inc)
+        state.inc_point[better] = points[better]
     ref = None if reference is None else np.broadcast_to(np.asarray(reference, float), (k,))
     rel = float(relative_tolerance)
     absolute = float(absolute_tolerance)
@@ -763,93 +822,208 @@ def certified_maxima(
         scale = ref if ref is not None else np.maximum(incumbent, 0.0)
         return rel * scale + absolute
 
-    width0 = hi0 - lo0
-    splittable = width0 > 0
-    # The store: boxes, their bounds (M, K) and which objectives still need them.
-    box_lo = lo0[None, :].copy()
-    box_hi = hi0[None, :].copy()
-    ub = root_ub
-    alive = np.ones((1, k), dtype=bool)
-    pruned = np.full(k, -np.inf)
-    processed = 1
-    if not np.any(splittable):
-        alive[:] = False
-        pruned = np.maximum(pruned, ub[0])
     while True:
-        tol = tolerance(inc)
+        tol = tolerance(state.inc)
         # Discard, per objective, the boxes whose bound is within tolerance of the incumbent.
-        drop = alive & (ub <= (inc + tol)[None, :])
-        if np.any(drop):
-            pruned = np.maximum(pruned, np.max(np.where(drop, ub, -np.inf), axis=0))
-            alive &= ~drop
-        keep = np.any(alive, axis=1)
-        if not np.all(keep):
-            box_lo, box_hi, ub, alive = box_lo[keep], box_hi[keep], ub[keep], alive[keep]
-        active = np.flatnonzero(np.any(alive, axis=0))
-        if active.size == 0 or processed + 2 > max_boxes:
+        state.retire(state.alive & (state.ub <= (state.inc + tol)[None, :]))
+        active = np.flatnonzero(np.any(state.alive, axis=0))
+        if active.size == 0 or state.processed + 2 > max_boxes:
             break
         # Select, per unconverged objective, its boxes of largest bound.
         per = max(1, batch // active.size)
         chosen = []
         for obj in active:
-            score = np.where(alive[:, obj], ub[:, obj], -np.inf)
-            m = min(per, int(np.count_nonzero(alive[:, obj])))
+            score = np.where(state.alive[:, obj], state.ub[:, obj], -np.inf)
+            m = min(per, int(np.count_nonzero(state.alive[:, obj])))
             top = np.argpartition(-score, m - 1)[:m] if m < score.size else np.arange(score.size)
-            chosen.append(top[alive[top, obj]])
+            chosen.append(top[state.alive[top, obj]])
         sel = np.unique(np.concatenate(chosen))
-        room = (max_boxes - processed) // 2
+        room = (max_boxes - state.processed) // 2
         if sel.size > room:
-            order = np.argsort(-np.max(np.where(alive[sel], ub[sel], -np.inf), axis=1))
+            order = np.argsort(-np.max(np.where(state.alive[sel], state.ub[sel], -np.inf), axis=1))
             sel = sel[order[:room]]
         # Split each selected box in two along its widest side relative to the original box.
-        plo, phi = box_lo[sel], box_hi[sel]
+        plo, phi = state.lo[sel], state.hi[sel]
         rel_width = np.where(splittable, (phi - plo) / np.where(splittable, width0, 1.0), 0.0)
-        axis = np.argmax(rel_width, axis=1)
         rows = np.arange(sel.size)
-        cut = 0.5 * plo[rows, axis] + 0.5 * phi[rows, axis]
+        if d:
+            axis = np.argmax(rel_width, axis=1)
+            cut = 0.5 * plo[rows, axis] + 0.5 * phi[rows, axis]
+            # Boxes that cannot be split any more (points, or at the floating-point
+            # resolution) are final leaves.
+            final = (cut <= plo[rows, axis]) | (cut >= phi[rows, axis])
+        else:
+            axis = np.zeros(sel.size, dtype=np.intp)
+            cut = np.zeros(sel.size)
+            final = np.ones(sel.size, dtype=bool)
+        if np.any(final):
+            leaves = np.zeros(state.lo.shape[0], dtype=bool)
+            leaves[sel[final]] = True
+            state.retire(state.alive & leaves[:, None])
+            sel, plo, phi, axis, cut = (
+                sel[~final],
+                plo[~final],
+                phi[~final],
+                axis[~final],
+                cut[~final],
+            )
+            rows = np.arange(sel.size)
+            if sel.size == 0:
+                continue
         left_hi = phi.copy()
         left_hi[rows, axis] = cut
         right_lo = plo.copy()
         right_lo[rows, axis] = cut
-        c_lo = np.concatenate([plo, right_lo])
-        c_hi = np.concatenate([left_hi, phi])
-        c_alive = np.concatenate([alive[sel], alive[sel]])
-        parent_ub = np.concatenate([ub[sel], ub[sel]])
-        c_ub = _clean_bounds(
-            _as_columns(interval_bounds(c_lo, c_hi), c_lo.shape[0], k, "interval_bounds")
+        alive_sel, ub_sel = state.alive[sel], state.ub[sel]
+        state.remove(sel)
+        state.add(
+            np.concatenate([plo, right_lo]),
+            np.concatenate([left_hi, phi]),
+            np.concatenate([ub_sel, ub_sel]),
+            np.concatenate([alive_sel, alive_sel]),
         )
-        # A parent's bound also holds on its children.
-        c_ub = np.minimum(c_ub, parent_ub)
-        mids = np.clip(0.5 * c_lo + 0.5 * c_hi, c_lo, c_hi)
-        values = _as_columns(point_values(mids), mids.shape[0], k, "point_values")
-        values = np.where(np.isnan(values), -np.inf, values)
-        best = np.argmax(values, axis=0)
-        top_values = values[best, np.arange(k)]
-        better = top_values > inc
-        inc = np.where(better, top_values, inc)
-        inc_point[better] = mids[best[better]]
-        processed += c_lo.shape[0]
-        # Replace the parents by their children.
-        rest = np.ones(box_lo.shape[0], dtype=bool)
-        rest[sel] = False
-        box_lo = np.concatenate([box_lo[rest], c_lo])
-        box_hi = np.concatenate([box_hi[rest], c_hi])
-        ub = np.concatenate([ub[rest], c_ub])
-        alive = np.concatenate([alive[rest], c_alive])
-    tol = tolerance(inc)
-    remaining = np.max(np.where(alive, ub, -np.inf), axis=0) if ub.shape[0] else np.full(k, -np.inf)
-    bound = np.maximum(np.maximum(pruned, remaining), inc)
+    tol = tolerance(state.inc)
+    remaining = np.max(np.where(state.alive, state.ub, -np.inf), axis=0, initial=-np.inf)
+    bound = np.maximum(np.maximum(state.pruned, remaining), state.inc)
     return [
         CertifiedMaximum(
             bound=float(bound[i]),
-            best_value=float(inc[i]),
-            best_point=inc_point[i].copy(),
-            boxes=processed,
-            converged=bool(bound[i] - inc[i] <= tol[i]),
+            best_value=float(state.inc[i]),
+            best_point=state.inc_point[i].copy(),
+            boxes=state.processed,
+            converged=bool(bound[i] - state.inc[i] <= tol[i]),
             tolerance=float(tol[i]),
         )
         for i in range(k)
     ]
+
+
+class _Search:
+    """The box store of :func:`certified_maxima`: boxes, bounds, incumbents.
+
+    ``lo``, ``hi`` ``(M, d)``; ``ub`` ``(M, K)`` bounds; ``alive`` ``(M, K)`` which objectives
+    still need each box; ``pruned`` ``(K,)`` the largest bound of the boxes retired so far;
+    ``inc``, ``inc_point`` the incumbents; ``processed`` the number of boxes bounded.
+    """
+
+    def __init__(
+        self,
+        interval_bounds: Callable[[FloatArray, FloatArray], object],
+        point_values: Callable[[FloatArray], ArrayLike],
+        lo0: FloatArray,
+        hi0: FloatArray,
+        n_objectives: int | None,
+    ) -> None:
+        self.interval_bounds = interval_bounds
+        self.point_values = point_values
+        self.lo0, self.hi0 = lo0, hi0
+        d = lo0.size
+        self.processed = 0
+        first = self._call_bounds(lo0[None, :], hi0[None, :], n_objectives)
+        self.k = first[0].shape[1]
+        k = self.k
+        self.lo = np.empty((0, d))
+        self.hi = np.empty((0, d))
+        self.ub = np.empty((0, k))
+        self.alive = np.empty((0, k), dtype=bool)
+        self.pruned = np.full(k, -np.inf)
+        self.inc = np.full(k, -np.inf)
+        self.inc_point = np.tile(0.5 * lo0 + 0.5 * hi0, (k, 1))
+        self.add(lo0[None, :], hi0[None, :], np.full((1, k), np.inf), np.ones((1, k), bool), first)
+
+    def _call_bounds(
+        self, lo: FloatArray, hi: FloatArray, k: int | None
+    ) -> tuple[FloatArray, NDArray[np.int8] | None]:
+        out = self.interval_bounds(lo, hi)
+        slopes = None
+        if isinstance(out, tuple):
+            out, slopes = out
+        ub = np.asarray(out, dtype=np.float64)
+        n = lo.shape[0]
+        kk = int(k) if k is not None else (int(ub.size // n) if n else 1)
+        if ub.ndim == 1 and kk == 1:
+            ub = ub[:, None]
+        if ub.shape != (n, kk):
+            raise ValueError(f"interval_bounds must return shape ({n}, {kk}), got {ub.shape}")
+        self.processed += n
+        if slopes is not None:
+            slopes = np.asarray(slopes).reshape(n, kk, lo.shape[1]).astype(np.int8)
+        return _clean_bounds(ub), slopes
+
+    def retire(self, mask: NDArray[np.bool_]) -> None:
+        """Stop the (box, objective) pairs in ``mask``, keeping their bounds in ``pruned``."""
+        if np.any(mask):
+            self.pruned = np.maximum(self.pruned, np.max(np.where(mask, self.ub, -np.inf), axis=0))
+            self.alive &= ~mask
+        keep = np.any(self.alive, axis=1)
+        if not np.all(keep):
+            self.lo, self.hi = self.lo[keep], self.hi[keep]
+            self.ub, self.alive = self.ub[keep], self.alive[keep]
+
+    def remove(self, index: NDArray[np.intp]) -> None:
+        """Remove boxes (their children replace them)."""
+        rest = np.ones(self.lo.shape[0], dtype=bool)
+        rest[index] = False
+        self.lo, self.hi = self.lo[rest], self.hi[rest]
+        self.ub, self.alive = self.ub[rest], self.alive[rest]
+
+    def add(
+        self,
+        lo: FloatArray,
+        hi: FloatArray,
+        parent_ub: FloatArray,
+        alive: NDArray[np.bool_],
+        bounded: tuple[FloatArray, NDArray[np.int8] | None] | None = None,
+    ) -> None:
+        """Bound new boxes, raise the incumbents at their midpoints, apply monotonicity
+        (dropping boxes or replacing them by faces, which are bounded in turn), store them."""
+        # Each round's faces are thin in one more variable, so d + 1 rounds exhaust them.
+        for _ in range(lo.shape[1] + 1):
+            if lo.shape[0] == 0:
+                return
+            ub, slopes = bounded if bounded is not None else self._call_bounds(lo, hi, self.k)
+            bounded = None
+            ub = np.minimum(ub, parent_ub)  # a parent's bound also holds on its children
+            self._raise_incumbents(lo, hi)
+            if slopes is None:
+                self._store(lo, hi, ub, alive)
+                return
+            thick = (hi > lo)[:, None, :]
+            up = (slopes > 0) & thick & alive[:, :, None]
+            down = (slopes < 0) & thick & alive[:, :, None]
+            inside = (up & (hi < self.hi0)[:, None, :]) | (down & (lo > self.lo0)[:, None, :])
+            drop = np.any(inside, axis=2)
+            face = ~drop & np.any(up | down, axis=2)
+            self._store(lo, hi, ub, alive & ~drop & ~face)
+            m_idx, k_idx = np.nonzero(face)
+            # Faces on the boundary of the motion box, each for its own objective.
+            f_up, f_down = up[m_idx, k_idx], down[m_idx, k_idx]
+            f_lo = np.where(f_up, hi[m_idx], lo[m_idx])
+            f_hi = np.where(f_down, lo[m_idx], hi[m_idx])
+            f_alive = np.zeros((m_idx.size, self.k), dtype=bool)
+            f_alive[np.arange(m_idx.size), k_idx] = True
+            lo, hi, parent_ub, alive = f_lo, f_hi, ub[m_idx], f_alive
+        self._store(lo, hi, parent_ub, alive)  # not reached; parents' bounds would hold
+
+    def _store(
+        self, lo: FloatArray, hi: FloatArray, ub: FloatArray, alive: NDArray[np.bool_]
+    ) -> None:
+        keep = np.any(alive, axis=1)
+        if np.any(keep):
+            self.lo = np.concatenate([self.lo, lo[keep]])
+            self.hi = np.concatenate([self.hi, hi[keep]])
+            self.ub = np.concatenate([self.ub, ub[keep]])
+            self.alive = np.concatenate([self.alive, alive[keep]])
+
+    def _raise_incumbents(self, lo: FloatArray, hi: FloatArray) -> None:
+        mids = np.clip(0.5 * lo + 0.5 * hi, lo, hi)
+        values = _as_columns(self.point_values(mids), mids.shape[0], self.k, "point_values")
+        values = np.where(np.isnan(values), -np.inf, values)
+        best = np.argmax(values, axis=0)
+        top = values[best, np.arange(self.k)]
+        better = top > self.inc
+        self.inc = np.where(better, top, self.inc)
+        self.inc_point[better] = mids[best[better]]
 
 
 def _clean_bounds(ub: FloatArray) -> FloatArray:
@@ -858,7 +1032,7 @@ def _clean_bounds(ub: FloatArray) -> FloatArray:
 
 
 def certified_maximum(
-    interval_bound: Callable[[FloatArray, FloatArray], ArrayLike],
+    interval_bound: Callable[[FloatArray, FloatArray], object],
     point_value: Callable[[FloatArray], ArrayLike],
     lower: ArrayLike,
     upper: ArrayLike,
@@ -883,7 +1057,8 @@ def certified_maximum(
     ----------
     interval_bound
         ``(box_lower (N, d), box_upper (N, d)) -> (N,)`` upper bounds over each box
-        [objective unit].
+        [objective unit], or ``-> (bounds (N,), slopes (N, d))`` with proven slope signs
+        (see :func:`certified_maxima`).
     point_value
         ``points (N, d) -> (N,)`` objective values (exact, or lower bounds attained there).
     lower, upper
@@ -904,8 +1079,15 @@ def certified_maximum(
     """
     d = np.asarray(lower).size
 
-    def bounds(lo: FloatArray, hi: FloatArray) -> FloatArray:
-        return np.asarray(interval_bound(lo, hi), dtype=np.float64).reshape(-1, 1)
+    def bounds(lo: FloatArray, hi: FloatArray) -> object:
+        out = interval_bound(lo, hi)
+        if isinstance(out, tuple):  # (bounds (N,), slopes (N, d))
+            ub, slopes = out
+            return (
+                np.asarray(ub, dtype=np.float64).reshape(-1, 1),
+                np.asarray(slopes).reshape(lo.shape[0], 1, d),
+            )
+        return np.asarray(out, dtype=np.float64).reshape(-1, 1)
 
     def values(x: FloatArray) -> FloatArray:
         return np.asarray(point_value(x), dtype=np.float64).reshape(-1, 1)

@@ -464,8 +464,11 @@ def map_command(
             return f"({fmt(pose[x])}, {fmt(pose[y])})"
 
         for label, entry in document["components"].items():
-            table.add_row(label, entry["unit"], fmt(entry["min"]), at(entry["at_min"]),
-                          fmt(entry["max"]), at(entry["at_max"]), fmt(entry["limit"]))
+            flat = entry["max"] - entry["min"] <= 1e-9 * max(abs(entry["max"]),
+                                                             abs(entry["min"]), 1e-300)
+            table.add_row(label, entry["unit"], fmt(entry["min"]),
+                          "constant" if flat else at(entry["at_min"]), fmt(entry["max"]),
+                          "constant" if flat else at(entry["at_max"]), fmt(entry["limit"]))
         console.print(table)
         if png is not None:
             console.print(f"Figure: {png}")
@@ -694,13 +697,13 @@ def _with_progress(show: bool, work: Callable[[Any], Any]) -> Any:
         TimeRemainingColumn,
     )
 
-    with Progress(TextColumn("sampling"), BarColumn(), MofNCompleteColumn(),
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                   TimeElapsedColumn(), TimeRemainingColumn(), console=_console(stderr=True),
                   transient=True) as bar:
-        task = bar.add_task("sampling", total=None)
+        task = bar.add_task("linear worst cases", total=None)
 
         def progress(done: int, total: int) -> None:
-            bar.update(task, completed=done, total=total)
+            bar.update(task, description="sampling", completed=done, total=total)
 
         return work(progress)
 

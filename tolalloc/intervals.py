@@ -138,7 +138,7 @@ def _up_lib(x: Any) -> Any:
 
 
 def _full() -> Pair:
-    return -_INF, _INF
+    return np.float64(-_INF), np.float64(_INF)
 
 
 def _guard(lo: Any, hi: Any) -> Pair:
@@ -408,9 +408,7 @@ def _contains_peak(al: Any, ah: Any, offset: float, period: float) -> Any:
     return np.floor(th) >= np.ceil(tl)
 
 
-def _periodic(
-    fun: Callable[[Any], Any], al: Any, ah: Any, max_at: float, min_at: float
-) -> Pair:
+def _periodic(fun: Callable[[Any], Any], al: Any, ah: Any, max_at: float, min_at: float) -> Pair:
     """Range of ``sin`` or ``cos`` (maxima at ``max_at + 2 k pi``, minima at ``min_at + ...``)."""
     wide = ~(ah - al < _TWO_PI_DOWN)  # also catches infinite end points
     has_max = wide | _contains_peak(al, ah, max_at, 2.0 * np.pi)
@@ -623,6 +621,67 @@ _BINARY_NAMES: dict[str, Callable[[Any, Any, Any, Any], Pair]] = {
 #: and constants).
 SUPPORTED_OPERATIONS: tuple[str, ...] = tuple(sorted({*_UNARY_NAMES, *_BINARY_NAMES}))
 
+# --- jumps ---------------------------------------------------------------------------------------
+# Where an operation with a jump may switch inside a box, a function built from it need not obey
+# the mean value theorem there; these tests say where that may happen (from the argument
+# enclosures).  fabs, fmin and fmax are continuous; poles (1/x, tan, log at 0, ...) give
+# unbounded enclosures instead.
+
+
+def _undecided(al: Any, ah: Any) -> Any:
+    """Whether ``x != 0`` is undecided on ``[al, ah]``."""
+    nz, z = _nonzero(al, ah)
+    return ~(nz | z)
+
+
+def _jump_floor(al: Any, ah: Any) -> Any:
+    return np.floor(al) != np.floor(ah)
+
+
+def _jump_ceil(al: Any, ah: Any) -> Any:
+    return np.ceil(al) != np.ceil(ah)
+
+
+def _jump_lt(al: Any, ah: Any, bl: Any, bh: Any) -> Any:
+    return ~((ah < bl) | (al >= bh))
+
+
+def _jump_le(al: Any, ah: Any, bl: Any, bh: Any) -> Any:
+    return ~((ah <= bl) | (al > bh))
+
+
+def _jump_eq(al: Any, ah: Any, bl: Any, bh: Any) -> Any:
+    return ~(((al == ah) & (bl == bh) & (al == bl)) | (ah < bl) | (bh < al))
+
+
+def _jump_logic(al: Any, ah: Any, bl: Any, bh: Any) -> Any:
+    return _undecided(al, ah) | _undecided(bl, bh)
+
+
+def _jump_if_else_zero(cl: Any, ch: Any, yl: Any, yh: Any) -> Any:
+    return _undecided(cl, ch)
+
+
+def _jump_atan2(yl: Any, yh: Any, xl: Any, xh: Any) -> Any:
+    # the branch cut x <= 0, y = 0 (and the origin) may meet the box
+    return ~((xl > 0) | (yl > 0) | (yh < 0))
+
+
+_JUMPS: dict[str, Callable[..., Any]] = {
+    "OP_FLOOR": _jump_floor,
+    "OP_CEIL": _jump_ceil,
+    "OP_SIGN": _undecided,
+    "OP_NOT": _undecided,
+    "OP_LT": _jump_lt,
+    "OP_LE": _jump_le,
+    "OP_EQ": _jump_eq,
+    "OP_NE": _jump_eq,
+    "OP_AND": _jump_logic,
+    "OP_OR": _jump_logic,
+    "OP_IF_ELSE_ZERO": _jump_if_else_zero,
+    "OP_ATAN2": _jump_atan2,
+}
+
 # Program step kinds.
 _INPUT, _CONST, _OUTPUT, _UNARY, _BINARY = range(5)
 
@@ -693,29 +752,34 @@ class IntervalFunction:
         self._program = self._compile(function)
 
     @staticmethod
-    def _compile(function: Any) -> list[tuple[int, Any, int, int, int]]:
+    def _compile(function: Any) -> list[tuple[int, Any, int, int, int, Any]]:
         import casadi as ca
 
         names = _op_names()
         in_index = [int(k) for k in function.sparsity_in(0).find()]
         out_index = [int(k) for k in function.sparsity_out(0).find()]
-        program: list[tuple[int, Any, int, int, int]] = []
+        program: list[tuple[int, Any, int, int, int, Any]] = []
         for k in range(function.n_instructions()):
             op = function.instruction_id(k)
             args = [int(a) for a in function.instruction_input(k)]
             outs = [int(o) for o in function.instruction_output(k)]
             if op == ca.OP_INPUT:
-                program.append((_INPUT, None, in_index[args[1]], 0, outs[0]))
+                program.append((_INPUT, None, in_index[args[1]], 0, outs[0], None))
             elif op == ca.OP_CONST:
-                program.append((_CONST, _const_pair(function.instruction_constant(k)), 0, 0, outs[0]))
+                program.append(
+                    (_CONST, _const_pair(function.instruction_constant(k)), 0, 0, outs[0], None)
+                )
             elif op == ca.OP_OUTPUT:
-                program.append((_OUTPUT, None, args[0], out_index[outs[1]], 0))
+                program.append((_OUTPUT, None, args[0], out_index[outs[1]], 0, None))
             else:
                 name = names.get(op, f"opcode {op}")
+                jump = _JUMPS.get(name)
                 if name in _UNARY_NAMES:
-                    program.append((_UNARY, _UNARY_NAMES[name], args[0], 0, outs[0]))
+                    program.append((_UNARY, _UNARY_NAMES[name], args[0], 0, outs[0], jump))
                 elif name in _BINARY_NAMES:
-                    program.append((_BINARY, _BINARY_NAMES[name], args[0], args[1], outs[0]))
+                    program.append(
+                        (_BINARY, _BINARY_NAMES[name], args[0], args[1], outs[0], jump)
+                    )
                 else:
                     raise NotImplementedError(
                         f"IntervalFunction: casadi operation {name} (instruction {k} of "
@@ -747,6 +811,28 @@ class IntervalFunction:
         ValueError
             On a shape mismatch, a non-finite end point or ``lower > upper``.
         """
+        out_lo, out_hi, _ = self._evaluate(lower, upper, track_jumps=False)
+        return out_lo, out_hi
+
+    def with_smoothness(
+        self, lower: ArrayLike, upper: ArrayLike
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+        """Like calling the object, plus where no operation with a jump may switch.
+
+        Returns
+        -------
+        tuple
+            ``(out_lower, out_upper, smooth)``; ``smooth`` (shape ``(N,)``, or a scalar bool
+            for a 1-D input) is True for the boxes on which no ``floor``, ``ceil``,
+            ``sign``, comparison, logical operation, ``if_else`` switch or ``atan2`` branch cut
+            can change branch: there every operation is continuous, and smooth wherever its
+            derivative enclosure is bounded.
+        """
+        return self._evaluate(lower, upper, track_jumps=True)
+
+    def _evaluate(
+        self, lower: ArrayLike, upper: ArrayLike, *, track_jumps: bool
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], Any]:
         lo_in = np.asarray(lower, dtype=np.float64)
         hi_in = np.asarray(upper, dtype=np.float64)
         single = lo_in.ndim == 1
@@ -778,13 +864,18 @@ class IntervalFunction:
                 columns_hi.append(np.ascontiguousarray(hi_in[:, j]))
         out_lo = np.zeros((n_box, self.n_out))
         out_hi = np.zeros((n_box, self.n_out))
+        jumps = np.zeros(n_box, dtype=bool)
         wl: list[Any] = [None] * self._work_size
         wh: list[Any] = [None] * self._work_size
         with np.errstate(all="ignore"):
-            for kind, fun, a, b, o in self._program:
+            for kind, fun, a, b, o, jump in self._program:
                 if kind == _BINARY:
+                    if track_jumps and jump is not None:
+                        jumps |= jump(wl[a], wh[a], wl[b], wh[b])
                     wl[o], wh[o] = fun(wl[a], wh[a], wl[b], wh[b])
                 elif kind == _UNARY:
+                    if track_jumps and jump is not None:
+                        jumps |= jump(wl[a], wh[a])
                     wl[o], wh[o] = fun(wl[a], wh[a])
                 elif kind == _INPUT:
                     wl[o] = columns_lo[a]
@@ -795,8 +886,8 @@ class IntervalFunction:
                     out_lo[:, b] = wl[a]
                     out_hi[:, b] = wh[a]
         if single:
-            return out_lo[0], out_hi[0]
-        return out_lo, out_hi
+            return out_lo[0], out_hi[0], bool(~jumps[0])
+        return out_lo, out_hi, ~jumps
 
 
 def restrict_inputs(

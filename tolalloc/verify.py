@@ -388,7 +388,7 @@ def _allocation_parameters(problem: Problem, document: Any) -> Mapping[str, Any]
                            found=type(document).__name__,
                            expected="the output of `tolalloc allocate --json`")
     status = document.get("status")
-    if status is not None and status != "optimal":
+    if status in ("infeasible", "error"):
         raise ProblemError("the allocation has no tolerances to verify", key="status",
                            found=status, expected='"optimal"')
     parameters = document.get("parameters")
@@ -414,7 +414,7 @@ def tolerances_from_allocation(problem: Problem, document: Any) -> NDArray[np.fl
     Raises
     ------
     ProblemError
-        Not an allocation document, a status other than ``"optimal"``, a toleranced parameter
+        Not an allocation document, status ``"infeasible"`` or ``"error"``, a toleranced parameter
         missing, a parameter the problem does not tolerance, or a tolerance that is not a
         number >= 0 (file units).
     """
@@ -514,6 +514,18 @@ def worst_poses_from_allocation(problem: Problem, document: Any) -> list[NDArray
                                                                       p.quantity)
                                             for p in motion], dtype=float))
     return [found.get((r.output, r.component, r.method)) for r in problem.requirements]
+
+
+def _pose_rows(values: Any, n_motion: int, what: str) -> NDArray:
+    """Poses as a (K, n_motion) array (one pose may be given as a vector). [mm, rad]"""
+    array = np.asarray(values, dtype=float)
+    if array.ndim < 2:
+        array = array.reshape(1, -1) if array.size or n_motion == 0 else array.reshape(
+            0, n_motion)
+    if array.ndim != 2 or array.shape[1] != n_motion:
+        raise ProblemError(f"{what} must give {n_motion} motion-variable values per pose",
+                           found=list(array.shape), expected=f"shape (K, {n_motion})")
+    return array
 
 
 def _unique_rows(poses: NDArray) -> NDArray:
@@ -796,6 +808,8 @@ def _linear_worst_poses(problem: Problem, model: ErrorModel, evaluator: _Evaluat
                            found=len(given), expected=str(len(checks)))
     if all(g is not None for g in given):
         return [np.asarray(g, dtype=float) for g in given], "allocation"
+    if not problem.motion_parameters:  # a single pose: nothing to search
+        return [np.zeros(0) for _ in checks], "analyze"
     if analysis is None:
         from .analysis import analyze
 
@@ -938,7 +952,7 @@ def verify(
                                                seed, analysis, worst_poses)
     seconds = {"analysis": time.perf_counter() - clock}
     if checks:
-        pose_array = np.array(linear_poses, dtype=float).reshape(len(checks), n_motion)
+        pose_array = _pose_rows(linear_poses, n_motion, "worst_poses")
         jacobians = model.jacobian(evaluator.points(pose_array))
         signs = np.array([_vertex_signs(model, jacobians[k], tolerances, c.component)
                           for k, c in enumerate(checks)]).reshape(len(checks), -1)
@@ -949,9 +963,9 @@ def verify(
                                        float(abs(linear[k, column])), source)
 
     # Focus poses: the given ones, then the linear worst-case poses.
-    focus = [np.asarray(extra_poses, dtype=float).reshape(-1, n_motion)] \
-        if extra_poses is not None else []
-    focus.append(np.array(linear_poses, dtype=float).reshape(-1, n_motion))
+    focus = [_pose_rows(extra_poses, n_motion, "extra_poses")] if extra_poses is not None \
+        else []
+    focus.append(_pose_rows(linear_poses, n_motion, "worst_poses"))
     focus_poses = _unique_rows(np.concatenate(focus))
     if focus_samples is None:
         focus_samples = max(len(focus_poses), int(samples * FOCUS_SHARE)) if len(

@@ -1,0 +1,474 @@
+"""Tests of :mod:`tolalloc.certify` (proven worst cases over a motion box).
+
+Independent references:
+
+* the worst cases themselves by brute force: ``sum_j |J_rj| t_j`` directly, and the largest
+  zonotope length by enumerating all ``2^n`` sign vectors (``n <= 8``), with ``J`` from casadi's
+  point evaluation;
+* the true maximum over a motion box by dense random sampling followed by a derivative-free
+  local polish (:func:`scipy.optimize.minimize`, Powell, inside the bounds);
+* exact rational sums (:class:`fractions.Fraction`) for the rounding of the scalar bound;
+* random unit vectors for the covering angle of the direction grid.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Callable
+from fractions import Fraction
+
+import casadi as ca
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+from scipy.optimize import minimize
+
+from tolalloc.certify import (
+    CentredEnclosure,
+    JacobianEnclosure,
+    certified_maxima,
+    certified_maximum,
+    direction_grid,
+    scalar_worst_case_bounds,
+    scalar_worst_case_bounds_centred,
+    vector_worst_case_bounds,
+    vector_worst_case_bounds_centred,
+)
+from tolalloc.intervals import IntervalFunction
+
+# --- mechanisms ----------------------------------------------------------------------------------
+
+
+def planar_arm() -> tuple[ca.Function, np.ndarray]:
+    """Planar 2R arm, tip position sensitivities to (l1, l2, theta1, theta2, base x)."""
+    q = ca.SX.sym("q", 2)
+    l1, l2 = 0.7, 0.4
+    px = l1 * ca.cos(q[0]) + l2 * ca.cos(q[0] + q[1])
+    py = l1 * ca.sin(q[0]) + l2 * ca.sin(q[0] + q[1])
+    columns = [
+        ca.vertcat(ca.cos(q[0]), ca.sin(q[0]), 0),
+        ca.vertcat(ca.cos(q[0] + q[1]), ca.sin(q[0] + q[1]), 0),
+        ca.vertcat(-py, px, 0),
+        ca.vertcat(-l2 * ca.sin(q[0] + q[1]), l2 * ca.cos(q[0] + q[1]), 0),
+        ca.vertcat(1, 0, 0),
+    ]
+    t = np.array([0.02, 0.01, 0.004, 0.006, 0.003])
+    return ca.Function("planar_jacobian", [q], [ca.vec(ca.horzcat(*columns))]), t
+
+
+def rotation_chain() -> tuple[ca.Function, np.ndarray]:
+    """Spatial z-y-x rotation chain; tip sensitivities to 8 parameters, built by casadi AD."""
+
+    def rot(axis: int, a: ca.SX) -> ca.SX:
+        c, s = ca.cos(a), ca.sin(a)
+        i, j = [k for k in range(3) if k != axis]
+        m = ca.SX.eye(3)
+        m[i, i], m[i, j], m[j, i], m[j, j] = c, -s, s, c
+        return m if axis != 1 else m.T
+
+    q = ca.SX.sym("q", 3)
+    p = ca.SX.sym("p", 8)  # base x, base y, three angle offsets, three lengths
+    tip = ca.vertcat(p[0], p[1], 0) + rot(2, q[0] + p[2]) @ (
+        ca.vertcat(0, 0, p[5])
+        + rot(1, q[1] + p[3])
+        @ (ca.vertcat(p[6], 0, 0) + rot(0, q[2] + p[4]) @ ca.vertcat(0, p[7], 0.1))
+    )
+    nominal = ca.DM([0, 0, 0, 0, 0, 0.3, 0.5, 0.2])
+    jac = ca.substitute(ca.vec(ca.jacobian(tip, p)), p, nominal)
+    t = np.array([0.002, 0.003, 1e-3, 2e-3, 1.5e-3, 0.01, 0.02, 0.005])
+    return ca.Function("chain_jacobian", [q], [jac]), t
+
+
+def jacobian_at(fun: ca.Function, n_tol: int, points: np.ndarray) -> np.ndarray:
+    """casadi's ``J`` at ``points (P, d)``: shape ``(P, rows, n_tol)``."""
+    values = np.array(fun.map(points.shape[0])(points.T)).T
+    return values.reshape(points.shape[0], n_tol, -1).transpose(0, 2, 1)
+
+
+def signs(n: int) -> np.ndarray:
+    return np.array(list(itertools.product([-1.0, 1.0], repeat=n)))
+
+
+def zonotope_brute_force(generators: np.ndarray) -> np.ndarray:
+    """Largest ``|sum_j s_j g_j|`` over all sign vectors, generators ``(P, 3, n)``."""
+    out = np.empty(generators.shape[0])
+    s = signs(generators.shape[2])
+    for start in range(0, generators.shape[0], 2000):
+        g = generators[start : start + 2000]
+        v = np.einsum("pcj,sj->psc", g, s)
+        out[start : start + 2000] = np.sqrt((v**2).sum(-1)).max(axis=1)
+    return out
+
+
+def scalar_objective(fun: ca.Function, t: np.ndarray, row: int) -> Callable:
+    return lambda x: np.abs(jacobian_at(fun, t.size, x)[:, row, :]) @ t
+
+
+def vector_objective(fun: ca.Function, t: np.ndarray) -> Callable:
+    return lambda x: zonotope_brute_force(jacobian_at(fun, t.size, x)[:, :3, :] * t)
+
+
+def reference_maximum(
+    objective: Callable, lo: np.ndarray, hi: np.ndarray, samples: int = 20_000
+) -> tuple[float, np.ndarray]:
+    """Dense sampling, then Powell from the best samples, kept inside the box."""
+    rng = np.random.default_rng(7)
+    x = rng.uniform(lo, hi, (samples, lo.size))
+    values = objective(x)
+    best_value, best_point = -np.inf, x[0]
+    for start in x[np.argsort(values)[-5:]]:
+        res = minimize(
+            lambda z: -objective(np.clip(z, lo, hi)[None, :])[0],
+            start,
+            method="Powell",
+            bounds=list(zip(lo, hi, strict=True)),
+            options={"xtol": 1e-10, "ftol": 1e-15},
+        )
+        z = np.clip(res.x, lo, hi)
+        value = objective(z[None, :])[0]
+        if value > best_value:
+            best_value, best_point = value, z
+    return float(max(best_value, values.max())), best_point
+
+
+def assert_interior_between_grid_points(point: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
+    """Premise of the B&B tests: the maximiser is inside, away from a 5-point grid."""
+    rel = (point - lo) / (hi - lo)
+    assert np.all((rel > 0.05) & (rel < 0.95)), rel
+    assert np.all(np.abs(rel * 4 - np.round(rel * 4)) > 0.04), rel
+
+
+def assert_certified(result: object, true_max: float) -> None:
+    assert result.converged  # type: ignore[attr-defined]
+    assert result.bound >= true_max - 1e-12  # type: ignore[attr-defined]
+    assert result.bound <= true_max * 1.01 + 1e-15  # type: ignore[attr-defined]
+    assert result.best_value <= true_max + 1e-12  # type: ignore[attr-defined]
+
+
+# --- direction grid ----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("subdivisions", [2, 8])
+def test_direction_grid_covering_angle_holds_for_random_unit_vectors(subdivisions: int) -> None:
+    directions, cos_theta = direction_grid(subdivisions)
+    assert directions.shape == (5 * subdivisions**2 + 1, 3)
+    np.testing.assert_allclose(np.linalg.norm(directions, axis=1), 1.0, rtol=1e-15)
+    rng = np.random.default_rng(3)
+    u = rng.normal(size=(100_000, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    nearest = np.max(np.abs(u @ directions.T), axis=1)  # cos of the angle to the nearest +-w
+    assert np.all(nearest >= cos_theta)
+    # and the claim is not vacuous: sampling gets close to the proven angle
+    sampled = np.degrees(np.arccos(nearest.min()))
+    assert sampled >= 0.9 * np.degrees(np.arccos(cos_theta))
+    if subdivisions == 8:
+        assert 1.0 / cos_theta < 1.005
+
+
+# --- worst-case bounds over boxes ----------------------------------------------------------------
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    j=hnp.arrays(np.float64, (3, 3, 5), elements=st.floats(-2, 2)),
+    w=hnp.arrays(np.float64, (3, 3, 5), elements=st.floats(0, 0.5)),
+    t=hnp.arrays(np.float64, (5,), elements=st.one_of(st.just(0.0), st.floats(1e-4, 1.0))),
+    f=hnp.arrays(np.float64, (3, 3, 5), elements=st.floats(0, 1)),
+)
+def test_scalar_bound_is_the_rounded_up_magnitude_sum(j, w, t, f) -> None:
+    lo, hi = j - w, j + w
+    bound = scalar_worst_case_bounds(lo, hi, t, [0, 2])
+    for b in range(3):
+        for k, r in enumerate([0, 2]):
+            exact = sum(
+                (max(abs(Fraction(lo[b, r, c])), abs(Fraction(hi[b, r, c]))) * Fraction(t[c]))
+                for c in range(5)
+            )
+            assert Fraction(bound[b, k]) >= exact
+            assert bound[b, k] <= float(exact) * (1 + 1e-14) + 1e-290
+    # any J inside the box is below the bound
+    inside = lo + f * (hi - lo)
+    assert np.all((np.abs(inside[:, [0, 2], :]) @ t) <= bound)
+    # the casadi vec (column-major) layout gives the same bounds
+    vec_lo = lo.transpose(0, 2, 1).reshape(3, -1)
+    vec_hi = hi.transpose(0, 2, 1).reshape(3, -1)
+    np.testing.assert_array_equal(scalar_worst_case_bounds(vec_lo, vec_hi, t, [0, 2]), bound)
+
+
+def test_exactly_zero_rows_have_exactly_zero_bounds() -> None:
+    lo = np.zeros((2, 3, 4))
+    assert np.all(scalar_worst_case_bounds(lo, lo, np.ones(4), [0, 1]) == 0.0)
+    assert np.all(vector_worst_case_bounds(lo, lo, np.ones(4), [0, 1, 2]) == 0.0)
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    n=st.integers(1, 8),
+    planar=st.booleans(),
+    repeat=st.booleans(),
+    seed=st.integers(0, 2**32 - 1),
+)
+def test_vector_bound_is_at_least_the_exact_zonotope_maximum(n, planar, repeat, seed) -> None:
+    """Degenerate boxes: between the exact maximum and 1/cos(theta) above it; boxes of random
+    width: above the exact maximum at every sampled J inside."""
+    rng = np.random.default_rng(seed)
+    j = rng.normal(size=(50, 3, n))
+    if planar:
+        j[:, 2, :] = 0.0  # coplanar generators, as in planar mechanisms
+    if repeat and n > 1:
+        j[:, :, -1] = 2.0 * j[:, :, 0]  # parallel generators
+    t = rng.uniform(0.0, 1.0, n)
+    t[rng.uniform(size=n) < 0.2] = 0.0
+    exact = zonotope_brute_force(j * t)
+    point_bound = vector_worst_case_bounds(j, j, t, [0, 1, 2])
+    _, cos_theta = direction_grid()
+    assert np.all(point_bound >= exact)
+    assert np.all(point_bound <= exact / cos_theta * (1 + 1e-12) + 1e-290)
+    width = rng.uniform(0.0, 0.3, size=j.shape)
+    lo, hi = j - width, j + width
+    box_bound = vector_worst_case_bounds(lo, hi, t, [0, 1, 2])
+    for _ in range(20):
+        inside = lo + rng.uniform(size=j.shape) * (hi - lo)
+        assert np.all(box_bound >= zonotope_brute_force(inside * t))
+
+
+@pytest.mark.parametrize("mechanism", [planar_arm, rotation_chain])
+def test_centred_bounds_are_sound_and_tighter_on_small_boxes(mechanism: Callable) -> None:
+    fun, t = mechanism()
+    d = fun.numel_in(0)
+    enclosure = JacobianEnclosure(fun, t.size)
+    rng = np.random.default_rng(11)
+    centre = rng.uniform(-np.pi, np.pi, (40, d))
+    half = rng.uniform(0.0, 0.05, (40, d))
+    lo, hi = centre - half, centre + half
+    enc = enclosure.centred(lo, hi)
+    natural_lo, natural_hi = enclosure.natural(lo, hi)
+    np.testing.assert_array_equal(natural_lo, enc.box_lower)
+    sc_nat = scalar_worst_case_bounds(natural_lo, natural_hi, t, [0, 1])
+    sc_cen = scalar_worst_case_bounds_centred(enc, t, [0, 1])
+    vec_nat = vector_worst_case_bounds(natural_lo, natural_hi, t, [0, 1, 2])
+    vec_cen = vector_worst_case_bounds_centred(enc, t, [0, 1, 2])
+    samples = lo[:, None, :] + rng.uniform(size=(40, 300, d)) * (hi - lo)[:, None, :]
+    jac = jacobian_at(fun, t.size, samples.reshape(-1, d)).reshape(40, 300, -1, t.size)
+    sc_true = (np.abs(jac[:, :, [0, 1], :]) @ t).max(axis=1)
+    vec_true = zonotope_brute_force(jac[:, :, :3, :].reshape(-1, 3, t.size) * t)
+    vec_true = vec_true.reshape(40, 300).max(axis=1)
+    assert np.all(sc_cen >= sc_true) and np.all(vec_cen >= vec_true)
+    assert np.all(sc_cen <= sc_nat) and np.all(vec_cen <= vec_nat)
+    # the centred excess over the sampled maximum is well below the natural one
+    assert np.median((sc_cen - sc_true) / (sc_nat - sc_true)) < 0.5
+    assert np.median((vec_cen - vec_true) / (vec_nat - vec_true)) < 0.7
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    n=st.integers(1, 6),
+    d=st.integers(1, 3),
+    zeros=st.integers(0, 6),
+    seed=st.integers(0, 2**32 - 1),
+)
+def test_centred_bounds_of_an_affine_jacobian_cover_every_corner(n, d, zeros, seed) -> None:
+    """``J(x) = a + G (x - c)`` exactly (a point gradient enclosure), some ``a_j`` zero so that
+    their terms change sign on the box; the worst cases are convex in ``J``, so the true maxima
+    are at the corners of the box, enumerated here.  The natural enclosure is made useless, so
+    the centred form alone decides."""
+    rng = np.random.default_rng(seed)
+    a = rng.normal(size=(1, 3, n))
+    a[:, :, : min(zeros, n)] = 0.0
+    g = rng.normal(size=(1, 3, n, d))
+    r = rng.uniform(0.0, 0.5, (1, d))
+    t = rng.uniform(0.1, 1.0, n)
+    enclosure = CentredEnclosure(
+        box_lower=np.full((1, 3, n), -1e3),
+        box_upper=np.full((1, 3, n), 1e3),
+        centre_lower=a,
+        centre_upper=a,
+        gradient_lower=g,
+        gradient_upper=g,
+        radius=r,
+    )
+    corners = signs(d) * r  # (2^d, d)
+    jac = a[0][None] + np.einsum("cjd,kd->kcj", g[0], corners)  # (2^d, 3, n)
+    scalar_true = (np.abs(jac) @ t).max(axis=0)  # (3,)
+    vector_true = zonotope_brute_force(jac * t).max()
+    assert np.all(scalar_worst_case_bounds_centred(enclosure, t, [0, 1, 2])[0] >= scalar_true)
+    assert vector_worst_case_bounds_centred(enclosure, t, [0, 1, 2])[0] >= vector_true
+
+
+# --- branch and bound ----------------------------------------------------------------------------
+
+PLANAR_BOX = (np.array([-0.45, -0.13]), np.array([0.62, 0.91]))
+
+
+@pytest.mark.parametrize("kind", ["scalar", "vector"])
+def test_planar_arm_maximum_is_certified_with_natural_bounds(kind: str) -> None:
+    fun, t = planar_arm()
+    f_int = IntervalFunction(fun)
+    lo, hi = PLANAR_BOX
+    if kind == "scalar":
+        objective = scalar_objective(fun, t, 0)
+
+        def bound(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+            return scalar_worst_case_bounds(*f_int(a, b), t, [0])[:, 0]
+    else:
+        objective = vector_objective(fun, t)
+
+        def bound(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+            return vector_worst_case_bounds(*f_int(a, b), t, [0, 1, 2])
+
+    true_max, argmax = reference_maximum(objective, lo, hi)
+    assert_interior_between_grid_points(argmax, lo, hi)
+    result = certified_maximum(bound, objective, lo, hi)
+    assert_certified(result, true_max)
+    assert lo[0] <= result.best_point[0] <= hi[0]
+    np.testing.assert_allclose(objective(result.best_point[None, :])[0], result.best_value)
+
+
+CHAIN_SCALAR_BOX = (np.array([-0.5, -0.1, -2.0]), np.array([0.45, 0.75, -1.1]))
+CHAIN_VECTOR_BOX = (np.array([0.2, -1.4, -2.5]), np.array([1.1, -0.5, -1.6]))
+
+
+@pytest.mark.parametrize("kind", ["scalar", "vector"])
+def test_rotation_chain_maximum_is_certified_with_centred_bounds(kind: str) -> None:
+    fun, t = rotation_chain()
+    enclosure = JacobianEnclosure(fun, t.size)
+    if kind == "scalar":
+        lo, hi = CHAIN_SCALAR_BOX
+        objective = scalar_objective(fun, t, 0)
+
+        def bound(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+            return scalar_worst_case_bounds_centred(enclosure.centred(a, b), t, [0])[:, 0]
+    else:
+        lo, hi = CHAIN_VECTOR_BOX
+        objective = vector_objective(fun, t)
+
+        def bound(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+            return vector_worst_case_bounds_centred(enclosure.centred(a, b), t, [0, 1, 2])
+
+    true_max, argmax = reference_maximum(objective, lo, hi)
+    assert_interior_between_grid_points(argmax, lo, hi)
+    result = certified_maximum(bound, objective, lo, hi)
+    assert_certified(result, true_max)
+
+
+def test_batched_maxima_share_the_tree_and_each_is_certified() -> None:
+    fun, t = rotation_chain()
+    enclosure = JacobianEnclosure(fun, t.size)
+    lo, hi = CHAIN_VECTOR_BOX
+    objectives = [
+        scalar_objective(fun, t, 0),
+        scalar_objective(fun, t, 2),
+        vector_objective(fun, t),
+    ]
+    calls = []
+
+    def bounds(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        calls.append(a.shape[0])
+        enc = enclosure.centred(a, b)
+        return np.column_stack(
+            [
+                scalar_worst_case_bounds_centred(enc, t, [0, 2]),
+                vector_worst_case_bounds_centred(enc, t, [0, 1, 2]),
+            ]
+        )
+
+    def values(x: np.ndarray) -> np.ndarray:
+        return np.column_stack([objective(x) for objective in objectives])
+
+    results = certified_maxima(bounds, values, lo, hi, batch=256)
+    assert len(results) == 3
+    for result, objective in zip(results, objectives, strict=True):
+        assert_certified(result, reference_maximum(objective, lo, hi, samples=10_000)[0])
+    # one interval evaluation per iteration for all three objectives
+    assert sum(calls) == results[0].boxes and all(r.boxes == results[0].boxes for r in results)
+    assert max(calls) <= 2 * 256
+
+
+def test_reference_sets_the_tolerance_and_a_fixed_variable_is_never_split() -> None:
+    fun, t = planar_arm()
+    f_int = IntervalFunction(fun)
+    lo, hi = PLANAR_BOX[0].copy(), PLANAR_BOX[1].copy()
+    lo[1] = hi[1] = 0.3
+    seen = []
+
+    def bound(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        seen.append(np.all(a[:, 1] == 0.3) and np.all(b[:, 1] == 0.3))
+        return scalar_worst_case_bounds(*f_int(a, b), t, [0])[:, 0]
+
+    objective = scalar_objective(fun, t, 0)
+    result = certified_maximum(bound, objective, lo, hi, reference=1.0, relative_tolerance=1e-4)
+    assert all(seen)
+    assert result.tolerance == pytest.approx(1e-4)
+    true_max = reference_maximum(objective, lo, hi)[0]
+    assert result.converged and true_max - 1e-12 <= result.bound <= true_max + 1e-4
+
+
+def test_single_pose_without_motion_variables() -> None:
+    fun, t = planar_arm()
+    point = np.array([0.2, 0.3])
+    jac = jacobian_at(fun, t.size, point[None, :])
+    exact = float(np.abs(jac[0, 0]) @ t)
+
+    def bound(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        assert a.shape == (1, 0)
+        j_lo, j_hi = IntervalFunction(fun)(point[None, :], point[None, :])
+        return scalar_worst_case_bounds(j_lo, j_hi, t, [0])[:, 0]
+
+    result = certified_maximum(bound, lambda x: np.full(x.shape[0], exact), [], [])
+    assert result.converged and result.boxes == 1
+    assert exact <= result.bound <= exact * (1 + 1e-12)
+    assert result.best_value == exact and result.best_point.shape == (0,)
+
+
+def test_box_limit_gives_a_valid_but_unconverged_bound() -> None:
+    fun, t = rotation_chain()
+    f_int = IntervalFunction(fun)
+    lo, hi = CHAIN_VECTOR_BOX
+    objective = vector_objective(fun, t)
+
+    def bound(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return vector_worst_case_bounds(*f_int(a, b), t, [0, 1, 2])
+
+    result = certified_maximum(bound, objective, lo, hi, max_boxes=40, batch=8)
+    assert not result.converged and result.boxes <= 40
+    assert result.bound >= reference_maximum(objective, lo, hi, samples=5_000)[0]
+    assert result.gap > result.tolerance
+
+
+def test_a_given_incumbent_is_kept_when_nothing_better_is_found() -> None:
+    fun, t = planar_arm()
+    f_int = IntervalFunction(fun)
+    lo, hi = PLANAR_BOX
+    objective = scalar_objective(fun, t, 0)
+    true_max, argmax = reference_maximum(objective, lo, hi)
+
+    def bound(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return scalar_worst_case_bounds(*f_int(a, b), t, [0])[:, 0]
+
+    result = certified_maximum(bound, objective, lo, hi, best_value=true_max, best_point=argmax)
+    assert result.best_value == true_max
+    np.testing.assert_array_equal(result.best_point, argmax)
+    assert_certified(result, true_max)
+
+
+def test_centred_bounds_fall_back_where_the_jacobian_may_jump() -> None:
+    """Entries with an atan2 branch cut, a floor step and a sign switch inside the boxes: the
+    mean value theorem fails there, and the bounds must still cover sampled values."""
+    q = ca.SX.sym("q", 2)
+    entries = ca.vertcat(ca.atan2(q[1], q[0]), ca.floor(4 * q[0]) * q[1], ca.sign(q[1]) + q[0])
+    fun = ca.Function("jumpy", [q], [entries])  # J is 3 x 1
+    t = np.array([1.0])
+    enclosure = JacobianEnclosure(fun, 1)
+    # boxes 0-2 cross the atan2 cut, a floor step, a sign switch; boxes 3-4 cross none
+    lo = np.array([[-1.0, -0.01], [0.2, 0.3], [0.3, -0.05], [0.3, 0.3], [-0.7, 0.4]])
+    hi = np.array([[-0.9, 0.01], [0.3, 0.4], [0.45, 0.05], [0.45, 0.4], [-0.55, 0.5]])
+    enc = enclosure.centred(lo, hi)
+    np.testing.assert_array_equal(enc.smooth, [False, False, False, True, True])
+    bound = scalar_worst_case_bounds_centred(enc, t, [0, 1, 2])
+    rng = np.random.default_rng(5)
+    for b in range(5):
+        x = rng.uniform(lo[b], hi[b], (4000, 2))
+        jac = jacobian_at(fun, 1, x)[:, :, 0]
+        assert np.all(np.abs(jac).max(axis=0) <= bound[b])
