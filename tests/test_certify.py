@@ -27,6 +27,7 @@ from scipy.optimize import minimize
 
 from tolalloc.certify import (
     CentredEnclosure,
+    CertifiedMaximum,
     JacobianEnclosure,
     certified_maxima,
     certified_maximum,
@@ -47,12 +48,12 @@ def planar_arm() -> tuple[ca.Function, np.ndarray]:
     l1, l2 = 0.7, 0.4
     px = l1 * ca.cos(q[0]) + l2 * ca.cos(q[0] + q[1])
     py = l1 * ca.sin(q[0]) + l2 * ca.sin(q[0] + q[1])
-    columns = [
+    columns: list[ca.SX] = [
         ca.vertcat(ca.cos(q[0]), ca.sin(q[0]), 0),
         ca.vertcat(ca.cos(q[0] + q[1]), ca.sin(q[0] + q[1]), 0),
         ca.vertcat(-py, px, 0),
         ca.vertcat(-l2 * ca.sin(q[0] + q[1]), l2 * ca.cos(q[0] + q[1]), 0),
-        ca.vertcat(1, 0, 0),
+        ca.SX(ca.vertcat(1, 0, 0)),
     ]
     t = np.array([0.02, 0.01, 0.004, 0.006, 0.003])
     return ca.Function("planar_jacobian", [q], [ca.vec(ca.horzcat(*columns))]), t
@@ -140,11 +141,11 @@ def assert_interior_between_grid_points(point: np.ndarray, lo: np.ndarray, hi: n
     assert np.all(np.abs(rel * 4 - np.round(rel * 4)) > 0.04), rel
 
 
-def assert_certified(result: object, true_max: float) -> None:
-    assert result.converged  # type: ignore[attr-defined]
-    assert result.bound >= true_max - 1e-12  # type: ignore[attr-defined]
-    assert result.bound <= true_max * 1.01 + 1e-15  # type: ignore[attr-defined]
-    assert result.best_value <= true_max + 1e-12  # type: ignore[attr-defined]
+def assert_certified(result: CertifiedMaximum, true_max: float) -> None:
+    assert result.converged
+    assert result.bound >= true_max - 1e-12
+    assert result.bound <= true_max * 1.01 + 1e-15
+    assert result.best_value <= true_max + 1e-12
 
 
 # --- direction grid ----------------------------------------------------------------------------
@@ -297,6 +298,53 @@ def test_centred_bounds_of_an_affine_jacobian_cover_every_corner(n, d, zeros, se
     assert vector_worst_case_bounds_centred(enclosure, t, [0, 1, 2])[0] >= vector_true
 
 
+@pytest.mark.parametrize("mechanism", [planar_arm, rotation_chain])
+def test_proven_slopes_agree_with_sampled_differences(mechanism: Callable) -> None:
+    """Where a slope sign is proven, moving along that variable inside the box changes the
+    sampled objective (casadi) in that direction."""
+    fun, t = mechanism()
+    d = fun.numel_in(0)
+    enclosure = JacobianEnclosure(fun, t.size)
+    rng = np.random.default_rng(2)
+    centre = rng.uniform(-np.pi, np.pi, (200, d))
+    half = rng.uniform(0.0, 0.1, (200, d))
+    lo, hi = centre - half, centre + half
+    _, slopes = scalar_worst_case_bounds_centred(enclosure.centred(lo, hi), t, [0, 1], slopes=True)
+    assert np.count_nonzero(slopes) > 0.2 * slopes.size  # the test is not vacuous
+    for row in (0, 1):
+        objective = scalar_objective(fun, t, row)
+        for i in range(d):
+            x = lo + rng.uniform(size=lo.shape) * (hi - lo)
+            y = x.copy()
+            y[:, i] = hi[:, i]
+            x[:, i] = lo[:, i]
+            change = objective(y) - objective(x)
+            sign = slopes[:, row, i]
+            assert np.all(change[sign > 0] > 0) and np.all(change[sign < 0] < 0)
+
+
+def test_a_maximum_on_the_boundary_is_reached_through_faces() -> None:
+    """The planar arm on a box whose maximum lies on its boundary: the monotone boxes along
+    the boundary are replaced by faces, and the result is still certified."""
+    fun, t = planar_arm()
+    enclosure = JacobianEnclosure(fun, t.size)
+    lo, hi = np.array([0.35, 0.5]), np.array([1.2, 1.4])
+    objective = scalar_objective(fun, t, 0)
+    faces = []
+
+    def bound(a: np.ndarray, b: np.ndarray) -> tuple:
+        faces.append(np.any(a == b))
+        ub, slopes = scalar_worst_case_bounds_centred(enclosure.centred(a, b), t, [0], slopes=True)
+        return ub[:, 0], slopes[:, 0, :]
+
+    true_max, argmax = reference_maximum(objective, lo, hi)
+    on_boundary = np.isclose(argmax, lo) | np.isclose(argmax, hi)
+    assert np.any(on_boundary)  # premise
+    result = certified_maximum(bound, objective, lo, hi)
+    assert any(faces)
+    assert_certified(result, true_max)
+
+
 # --- branch and bound ----------------------------------------------------------------------------
 
 PLANAR_BOX = (np.array([-0.45, -0.13]), np.array([0.62, 0.91]))
@@ -330,7 +378,7 @@ CHAIN_SCALAR_BOX = (np.array([-0.5, -0.1, -2.0]), np.array([0.45, 0.75, -1.1]))
 CHAIN_VECTOR_BOX = (np.array([0.2, -1.4, -2.5]), np.array([1.1, -0.5, -1.6]))
 
 
-@pytest.mark.parametrize("kind", ["scalar", "vector"])
+@pytest.mark.parametrize("kind", ["scalar", "scalar with slopes", "vector"])
 def test_rotation_chain_maximum_is_certified_with_centred_bounds(kind: str) -> None:
     fun, t = rotation_chain()
     enclosure = JacobianEnclosure(fun, t.size)
@@ -340,6 +388,15 @@ def test_rotation_chain_maximum_is_certified_with_centred_bounds(kind: str) -> N
 
         def bound(a: np.ndarray, b: np.ndarray) -> np.ndarray:
             return scalar_worst_case_bounds_centred(enclosure.centred(a, b), t, [0])[:, 0]
+    elif kind == "scalar with slopes":
+        lo, hi = CHAIN_SCALAR_BOX
+        objective = scalar_objective(fun, t, 0)
+
+        def bound(a: np.ndarray, b: np.ndarray) -> tuple:  # type: ignore[misc]  # redefinition
+            ub, slopes = scalar_worst_case_bounds_centred(
+                enclosure.centred(a, b), t, [0], slopes=True
+            )
+            return ub[:, 0], slopes[:, 0, :]
     else:
         lo, hi = CHAIN_VECTOR_BOX
         objective = vector_objective(fun, t)
@@ -472,3 +529,26 @@ def test_centred_bounds_fall_back_where_the_jacobian_may_jump() -> None:
         x = rng.uniform(lo[b], hi[b], (4000, 2))
         jac = jacobian_at(fun, 1, x)[:, :, 0]
         assert np.all(np.abs(jac).max(axis=0) <= bound[b])
+
+
+def test_boxes_at_the_float_resolution_end_the_search() -> None:
+    """A bound that never meets the incumbent, on a box one ulp wide in its first variable:
+    the first side cannot be cut, the second is cut down to the float resolution, then the
+    search ends (not converged) with the proven bound."""
+    lo = np.array([1.0, 2.0])
+    hi = np.array([np.nextafter(1.0, 2.0), 2.0 + 13 * np.spacing(2.0)])  # 13 ulps: uneven cuts
+    seen = []
+
+    def bound(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        seen.append(b - a)
+        return np.full(a.shape[0], 2.0)
+
+    result = certified_maximum(bound, lambda x: np.ones(x.shape[0]), lo, hi, batch=4)
+    widths = np.concatenate(seen)
+    assert np.all(widths[:, 0] == widths[0, 0])  # the one-ulp side is never cut
+    assert widths[:, 1].min() == np.spacing(2.0)  # the other side down to one ulp
+    assert not result.converged and result.bound == 2.0 and result.best_value == 1.0
+    assert result.boxes == 25  # the 13 one-ulp leaves and their 12 ancestors
+    # the leaves tile the second side exactly once
+    leaves = np.concatenate(seen)[np.concatenate(seen)[:, 1] == np.spacing(2.0)]
+    assert leaves.shape[0] == 13

@@ -106,15 +106,28 @@ def test_sensitivity(path: Path) -> None:
 
 
 @pytest.mark.parametrize("path", PROBLEM_FILES, ids=IDS)
-def test_analyze(path: Path) -> None:
-    """Spec §4-5: `analyze FILE` prints the table (exit 0); --json has "tolerances" and
-    "results" with the §5 keys, contributions summing to 1, the limit of each requirement."""
-    result = invoke("analyze", path)
-    assert_clean(result)
-    assert "worst case" in result.output
+def test_analyze(path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Spec §4-5: `analyze FILE --json` has "tolerances" and "results" with the §5 keys,
+    contributions summing to 1, the limit of each requirement; `analyze FILE` prints the table
+    (exit 0). The table run reuses the JSON run's computation (the analysis is the slow part)."""
+    import tolalloc.analysis
+
+    computed = []
+    original = tolalloc.analysis.analyze
+
+    def recording(*args, **kwargs):
+        computed.append(original(*args, **kwargs))
+        return computed[-1]
+
+    monkeypatch.setattr(tolalloc.analysis, "analyze", recording)
     result = invoke("analyze", path, "--json")
     assert_clean(result)
+    assert len(computed) == 1
     document = json_of(result)
+    monkeypatch.setattr(tolalloc.analysis, "analyze", lambda *args, **kwargs: computed[0])
+    table = invoke("analyze", path)
+    assert_clean(table)
+    assert "Errors over the workspace" in table.output
     assert {"tolerances", "results"} <= set(document)
     from tolalloc.problem import load_problem
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Callable
 from fractions import Fraction
 
 import casadi as ca
@@ -192,7 +193,7 @@ def test_assign_rule_is_the_identity() -> None:
 @given(data=boxes(1, n_box=8))
 def test_unary_primitive_encloses_casadi(name: str, data: tuple) -> None:
     lo, hi, fr = data
-    expression = UNARY.get(name, EXTRA.get(name))
+    expression = {**UNARY, **EXTRA}[name]
     assert_encloses(function_of(expression, 1), lo, hi, fr)
 
 
@@ -315,17 +316,17 @@ RATIONAL = [
 @settings(max_examples=25, deadline=None)
 @given(data=boxes(2, n_box=3, points=3))
 def test_rational_expressions_enclose_the_exact_value(
-    label: str, rule: object, data: tuple
+    label: str, rule: Callable, data: tuple
 ) -> None:
     lo, hi, fr = data
-    expression = rule(x, y, float)  # type: ignore[operator]
+    expression = rule(x, y, float)
     out_lo, out_hi = IntervalFunction(function_of(expression, 2))(lo, hi)
     pts = points_in(lo, hi, fr)
     for b in range(pts.shape[0]):
         for p in range(pts.shape[1]):
             a, c = (Fraction(float(v)) for v in pts[b, p])
             try:
-                exact = rule(a, c, Fraction)  # type: ignore[operator]
+                exact = rule(a, c, Fraction)
             except ZeroDivisionError:
                 continue
             assert out_lo[b, 0] == -np.inf or Fraction(out_lo[b, 0]) <= exact, label

@@ -196,28 +196,16 @@ def test_map_figures_are_valid_pngs(femoral, tmp_path):
 # ---------------------------------------------------------------------------- report
 
 
-def two_variable_text() -> str:
-    """The built-in problem with la and lb as its only motion variables (a fast workspace)."""
-    text = builtin_problem_path().read_text(encoding="utf-8")
-    variant = re.sub(r"range = \[-\d+, \d+\], ", "", text)
-    assert variant.count("range = ") == 2
-    return variant
-
-
 @pytest.fixture(scope="module")
 def report_run(tmp_path_factory):
-    """``tolalloc report FILE --json`` from scratch in a temporary directory (few samples).
+    """``tolalloc report --json`` from scratch in a temporary directory (few samples).
 
-    The problem is the built-in one with la, lb as the only motion variables, so that the
-    whole pipeline (analyze, allocate, verify, maps) runs in seconds. The ReportResult is
-    kept (by wrapping write_report) for the HTML test to reuse its results.
+    The ReportResult is kept (by wrapping write_report) for the HTML test to reuse its
+    analysis, allocation and verification.
     """
     import tolalloc.report
 
-    directory = tmp_path_factory.mktemp("report")
-    problem_file = directory / "femoral_la_lb.toml"
-    problem_file.write_text(two_variable_text(), encoding="utf-8")
-    out = directory / "out"
+    out = tmp_path_factory.mktemp("report") / "femoral_neck"
     kept = []
     real = tolalloc.report.write_report
 
@@ -225,17 +213,12 @@ def report_run(tmp_path_factory):
         kept.append(real(*args, **kwargs))
         return kept[-1]
 
-    import tolalloc.errormodel
-
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(tolalloc.report, "write_report", keep)
-        # A model cache of its own: errormodel's cache key omits which parameters are motion
-        # variables, so this variant would otherwise reuse the six-variable model.
-        patch.setattr(tolalloc.errormodel, "_MODELS", {})
-        result = runner.invoke(app, ["report", str(problem_file), "--out", str(out),
-                                     "--samples", "2000", "--resolution", "31", "--json"])
+        result = runner.invoke(app, ["report", "--out", str(out), "--samples", "2000",
+                                     "--resolution", "31", "--json"])
     assert result.exit_code == 0, result.output
-    return out, json.loads(result.stdout), problem_file, kept[0]
+    return out, json.loads(result.stdout), builtin_problem_path(), kept[0]
 
 
 def table_rows(markdown: str, *headers: str) -> list[dict[str, str]]:
@@ -302,7 +285,7 @@ def test_report_numbers_equal_the_json_it_used(report_run):
         assert row["output.component"] == f"{line['output']}.{line['component']}"
         assert float(row["worst case"]) == pytest.approx(line["worst_case"], rel=1e-5)
     # analyze.json is what analyze computes (the command's JSON).
-    fresh = analyze(problem, model=ErrorModel(problem), certify=False).to_dict()
+    fresh = analyze(problem, certify=False).to_dict()
     for a, b in zip(analysis["results"], fresh["results"], strict=True):
         assert a["worst_case"] == pytest.approx(b["worst_case"], rel=1e-9)
     rows = table_rows(text, "parameter", "baseline choice")

@@ -432,6 +432,46 @@ def test_cli_bad_input_exits_2(tmp_path: Path):
     assert invoke("verify", path, "--samples", "0").exit_code == 2
 
 
+def test_cli_verify_allocation_document(tmp_path: Path):
+    """An allocation document (tightest tolerances, their analyze worst cases) passes, exit 0.
+
+    Its tolerances and worst-case poses are used as given: no workspace search.
+    """
+    from tolalloc.analysis import analyze, pose_dict
+
+    problem = load_problem()
+    units = problem.units
+    tolerances = np.array([spec.tightest for spec in problem.tolerance_specs])
+    analysis = analyze(problem, tolerances, certify=False)
+    document = {
+        "problem": problem.name, "status": "optimal",
+        "parameters": {p.name: {"choice": None, "tolerance": units.from_internal(float(t),
+                                                                                 p.quantity),
+                                "cost": 1.0}
+                       for p, t in zip(problem.toleranced_parameters, tolerances, strict=True)},
+        "requirements": [{"output": r.component.output, "component": r.component.name,
+                          "method": r.method, "at": pose_dict(problem, r.at),
+                          "worst_case": units.from_internal(r.worst_case, r.component.quantity)}
+                         for r in analysis.results if r.requirement is not None],
+    }
+    path = tmp_path / "allocation.json"
+    path.write_text(json.dumps(document), encoding="utf-8")
+    result = invoke("verify", "--allocation", path, "--samples", "20000", "--json")
+    assert result.exit_code == 0, result.output
+    verified = json_of(result)
+    assert verified["ok"] is True
+    for line, given in zip(verified["requirements"], document["requirements"], strict=True):
+        assert line["vertex_check"]["source"] == "allocation"
+        assert line["vertex_check"]["at"] == pytest.approx(given["at"])
+        assert line["vertex_check"]["linear"] == pytest.approx(given["worst_case"], rel=1e-9)
+        assert line["max_linear"] <= given["worst_case"] * (1 + 1e-9)
+    broken = json.loads(json.dumps(document))
+    del broken["parameters"]["lb"]
+    path.write_text(json.dumps(broken), encoding="utf-8")
+    result = invoke("verify", "--allocation", path)
+    assert result.exit_code == 2 and "'lb'" in result.output
+
+
 def _allocate_function(wait: float = 300.0, step: float = 15.0):
     """tolalloc.allocation.allocate, waiting for the module being finished by others."""
     deadline = time.monotonic() + wait

@@ -10,16 +10,21 @@ sensitivity matrix ``J(x)`` (rows: error components, columns: toleranced paramet
 
 :func:`scalar_worst_case_bounds` and :func:`vector_worst_case_bounds` turn interval enclosures
 of ``J`` over boxes (:class:`tolalloc.intervals.IntervalFunction`) into proven upper bounds of
-``f_r`` and ``g`` over each box; :func:`certified_maximum` (one objective) and
-:func:`certified_maxima` (several objectives sharing one box tree and one interval evaluation
-per batch) refine the motion box until the largest bound is within tolerance of the best value
-found at box midpoints.
+``f_r`` and ``g`` over each box; their excess over the true maximum shrinks linearly with the
+box size.  :class:`JacobianEnclosure` adds the centre value and an enclosure of ``dJ/dq`` per
+box, from which :func:`scalar_worst_case_bounds_centred` and
+:func:`vector_worst_case_bounds_centred` (mean-value form, never worse than the former) have an
+excess shrinking quadratically, and the scalar one also proves slope signs for a monotonicity
+test.  :func:`certified_maximum` (one objective) and :func:`certified_maxima` (several
+objectives sharing one box tree and one bound evaluation per batch) refine the motion box
+until the largest bound is within tolerance of the best value found at box midpoints.
 
 What is proven
 --------------
 ``bound`` is the largest upper bound over the leaves of a partition of the motion box (boxes
-discarded early included), so ``max_x objective(x) <= bound`` whenever ``interval_bound`` is a
-valid enclosure, whatever the incumbent, the tolerances or the iteration limit.  The incumbent
+discarded early included, boxes dropped by the monotonicity test excepted: they hold no
+maximiser), so ``max_x objective(x) <= bound`` whenever ``interval_bound`` is a valid
+enclosure, whatever the incumbent, the tolerances or the iteration limit.  The incumbent
 ``best_value`` is a value ``point_value`` returned (or the caller's), so when ``point_value`` is
 exact (or a lower bound attained at the point) ``best_value <= max_x objective(x)``, and
 ``converged`` means ``bound - best_value <= tol``.  Upper bounds are rounded up: every floating
@@ -516,10 +521,11 @@ def scalar_worst_case_bounds_centred(
     + sum_i r_i |sum_(fixed) t_j sign(a_j) g_ji|``.  Its excess over the true maximum shrinks
     quadratically with the box size (the natural bound's linearly).
 
-    Slopes: where no term can change sign, ``f_r`` is smooth on the box with
-    ``df_r/dq_i in sum_j t_j sign(a_j) [dJ_rj/dq_i](box)``; an enclosure excluding 0 proves
-    ``f_r`` strictly monotone in ``q_i`` (for the monotonicity test of
-    :func:`certified_maxima`).
+    Slopes: along ``q_i`` the fixed-sign terms change at a rate in
+    ``sum_fixed t_j sign(a_j) [dJ_rj/dq_i](box)`` and every other term ``t_j |J_rj|`` at a rate
+    of at most ``t_j max |[dJ_rj/dq_i](box)|`` (``|J|`` is Lipschitz on the box where ``J`` is
+    smooth); when the sum of these rates excludes 0, ``f_r`` is proven strictly monotone in
+    ``q_i`` (for the monotonicity test of :func:`certified_maxima`).
 
     Parameters
     ----------
@@ -563,11 +569,15 @@ def scalar_worst_case_bounds_centred(
     bounds = np.minimum(natural, centred)
     if not slopes:
         return bounds
-    # |df/dq_i - signed_i| <= sum_j t_j g_rad_ji (+ rounding of signed_i)
-    spread = _up_sum(np.einsum("brjd,j->brd", g_rad, tu), n) + signed_err
-    spread = _up_sum(spread, 2)
-    smooth = (finite[:, None] & np.all(fixed, axis=2))[:, :, None]
-    sign = np.where(smooth & (signed > spread), 1, np.where(smooth & (-signed > spread), -1, 0))
+    # Along q_i, the fixed-sign part has derivative signed_i +- sum_fixed t_j g_rad_ji, and each
+    # term that may change sign, t_j |J_j|, changes at a rate of at most t_j max|dJ_j/dq_i|.
+    fixed_f = fixed.astype(np.float64)
+    spread = np.einsum("brjd,brj->brd", g_rad, fixed_f * tu) + np.einsum(
+        "brjd,brj->brd", np.abs(gm) + g_rad, (1.0 - fixed_f) * tu
+    )
+    spread = _up_sum(_up_sum(spread, n) + signed_err, 2)
+    ok = finite[:, None, None]
+    sign = np.where(ok & (signed > spread), 1, np.where(ok & (-signed > spread), -1, 0))
     return bounds, sign.astype(np.int8)
 
 
@@ -844,22 +854,26 @@ def certified_maxima(
             sel = sel[order[:room]]
         # Split each selected box in two along its widest side relative to the original box.
         plo, phi = state.lo[sel], state.hi[sel]
-        rel_width = np.where(splittable, (phi - plo) / np.where(splittable, width0, 1.0), 0.0)
+        middle = 0.5 * plo + 0.5 * phi
+        # A side can be cut when its middle lies strictly inside (not at the float resolution).
+        can_cut = splittable & (middle > plo) & (middle < phi)
+        rel_width = np.where(can_cut, (phi - plo) / np.where(splittable, width0, 1.0), 0.0)
         rows = np.arange(sel.size)
         if d:
             axis = np.argmax(rel_width, axis=1)
-            cut = 0.5 * plo[rows, axis] + 0.5 * phi[rows, axis]
-            # Boxes that cannot be split any more (points, or at the floating-point
-            # resolution) are final leaves.
-            final = (cut <= plo[rows, axis]) | (cut >= phi[rows, axis])
+            cut = middle[rows, axis]
+            final = ~can_cut[rows, axis]
         else:
             axis = np.zeros(sel.size, dtype=np.intp)
             cut = np.zeros(sel.size)
             final = np.ones(sel.size, dtype=bool)
         if np.any(final):
+            # Boxes that cannot be split (points, or at the floating-point resolution) are
+            # final leaves: retired with their bounds (the store is compacted later, so the
+            # indices in ``sel`` stay valid).
             leaves = np.zeros(state.lo.shape[0], dtype=bool)
             leaves[sel[final]] = True
-            state.retire(state.alive & leaves[:, None])
+            state.retire(state.alive & leaves[:, None], compact=False)
             sel, plo, phi, axis, cut = (
                 sel[~final],
                 plo[~final],
@@ -950,11 +964,14 @@ class _Search:
             slopes = np.asarray(slopes).reshape(n, kk, lo.shape[1]).astype(np.int8)
         return _clean_bounds(ub), slopes
 
-    def retire(self, mask: NDArray[np.bool_]) -> None:
-        """Stop the (box, objective) pairs in ``mask``, keeping their bounds in ``pruned``."""
+    def retire(self, mask: NDArray[np.bool_], *, compact: bool = True) -> None:
+        """Stop the (box, objective) pairs in ``mask``, keeping their bounds in ``pruned``;
+        then (``compact``) drop the boxes no objective needs."""
         if np.any(mask):
             self.pruned = np.maximum(self.pruned, np.max(np.where(mask, self.ub, -np.inf), axis=0))
             self.alive &= ~mask
+        if not compact:
+            return
         keep = np.any(self.alive, axis=1)
         if not np.all(keep):
             self.lo, self.hi = self.lo[keep], self.hi[keep]

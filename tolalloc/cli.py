@@ -400,6 +400,107 @@ def _render_analysis(problem: Problem, result: AnalysisResult, title: str = "") 
         console.print(f"Baseline: {verdict}{proof}.")
 
 
+# ---------------------------------------------------------------------------- allocate
+
+
+@app.command()
+def allocate(
+    file: FileArgument = None,
+    mode: Annotated[str, typer.Option(
+        "--mode", help="exact: discrete catalogues by an exact mixed-integer programme (zero "
+        "gap); relaxed: every catalogue relaxed to a continuous tolerance (a lower bound).")
+    ] = "exact",
+    json_output: JsonOption = False,
+) -> None:
+    """Least-cost tolerances meeting every requirement over the whole workspace."""
+
+    def body() -> int:
+        from .allocation import allocate as compute
+        from .errors import ProblemError
+
+        if mode not in ("exact", "relaxed"):
+            raise ProblemError("unknown mode", key="--mode", found=mode,
+                               expected='"exact" or "relaxed"')
+        problem = _load(file)
+        result = compute(problem, mode=mode)  # type: ignore[arg-type]
+        document = result.to_dict()
+        if json_output:
+            _print_json(document)
+        else:
+            _render_allocation(problem, document)
+        return EXIT_OK
+
+    _run(body)
+
+
+def _render_allocation(problem: Problem, document: dict[str, Any]) -> None:
+    console = _console()
+    console.print(f"[bold]{problem.name}[/]: least-cost tolerances ({document['mode']} mode)")
+    table = _table("Allocation", ["parameter", "size", "baseline", "chosen", "tolerance", "cost"],
+                   right=["size", "tolerance", "cost"])
+    quantities = {p.name: p.quantity for p in problem.parameters}
+    for name, entry in document["parameters"].items():
+        unit = _unit(problem, quantities[name])
+        baseline = "-"
+        if entry.get("baseline_tolerance") is not None:
+            baseline = f"{entry.get('baseline_choice') or ''} {fmt(entry['baseline_tolerance'])}"
+        table.add_row(
+            name,
+            "-" if entry.get("size") is None else f"{fmt(entry['size'])} mm",
+            baseline.strip(),
+            entry["choice"] or "-",
+            f"{fmt(entry['tolerance'])} {unit}",
+            fmt(entry["cost"]),
+        )
+    console.print(table)
+    total = f"Total cost {fmt(document['total_cost'], 6)}"
+    if document.get("baseline_cost") is not None:
+        total += f" against the baseline's {fmt(document['baseline_cost'], 6)}"
+        met = document.get("baseline_feasible")
+        total += " (which meets the requirements)" if met else " (which does NOT meet them)"
+    if document.get("relaxed_cost") is not None and document["mode"] == "exact":
+        total += (f"; relaxation lower bound {fmt(document['relaxed_cost'], 6)}, gap "
+                  f"{fmt(document['gap'], 3)}")
+    console.print(total + ".")
+    requirements = _table("Requirements after allocation", ["requirement", "limit",
+                                                            "worst case", "bound",
+                                                            "marginal cost"],
+                          right=["limit", "worst case", "bound", "marginal cost"])
+    poses = _table("Where each worst case occurs", ["requirement", "pose"])
+    for line in document["requirements"]:
+        quantity = "length" if line["component"] in ("x", "y", "z", "norm", "d", "dx", "dy",
+                                                      "dz") else "angle"
+        unit = _unit(problem, quantity)
+        label = f"{line['output']}.{line['component']}" + (
+            " (rss)" if line["method"] == "rss" else "")
+        requirements.add_row(
+            label + (" *" if line["binding"] else ""),
+            f"{fmt(line['limit'])} {unit}",
+            fmt(line["worst_case"]),
+            fmt(line["bound"]),
+            "-" if line["marginal_cost"] is None else f"{fmt(line['marginal_cost'])}/{unit}",
+        )
+        poses.add_row(label, _pose_text(problem, line["at"]))
+    console.print(requirements)
+    console.print(poses)
+    if any(line["binding"] for line in document["requirements"]):
+        console.print("* binding: the worst case reaches the limit.")
+    source = document.get("marginal_cost_source")
+    if source == "relaxation":
+        console.print("Marginal costs: cost saved per unit of extra limit, from the duals of the "
+                      "continuous relaxation (the exact cost of a discrete choice is a step "
+                      "function of the limits).")
+    else:
+        console.print("Marginal costs: cost saved per unit of extra limit, from the duals of the "
+                      "convex programme.")
+    if document["certified"]:
+        console.print("[green]Certified[/]: every requirement's proven bound over the whole "
+                      "continuous workspace is within its limit.")
+    else:
+        console.print("[yellow]Not certified[/]: " + "; ".join(document.get("notes") or [
+            "a requirement's proven bound exceeds its limit"]))
+
+
 # ---------------------------------------------------------------------------- map
 
 

@@ -122,12 +122,15 @@ class ErrorModel:
 
         cache: dict[str, Any] = {}
 
+        def elementary_of(transform: Transform) -> Any:
+            elementary = elementary_matrix(transform.kind, argument(transform), ca)
+            return ca.vertcat(*[ca.horzcat(*r) for r in elementary])
+
         def transform_of(chain: str) -> Any:
             if chain not in cache:
                 matrix = ca.SX.eye(4)
                 for transform in problem.chains[chain]:
-                    elementary = elementary_matrix(transform.kind, argument(transform), ca)
-                    matrix = ca.mtimes(matrix, ca.vertcat(*[ca.horzcat(*r) for r in elementary]))
+                    matrix = ca.mtimes(matrix, elementary_of(transform))
                 cache[chain] = matrix
             return cache[chain]
 
@@ -139,8 +142,13 @@ class ErrorModel:
             names = ROW_NAMES[output.kind]
             rows.extend(Row(output.name, r, _row_quantity(output.kind, r)) for r in names)
             if toleranced is not None:
-                blocks.append(self._output_rows(ca, output.kind, output.chains, transform_of,
-                                                toleranced))
+                if output.kind in ("twist", "frame"):
+                    blocks.append(self._differential_transform(
+                        ca, problem.chains[output.chains[0]], argument, elementary_of,
+                        output.kind))
+                else:
+                    blocks.append(self._output_rows(ca, output.kind, output.chains,
+                                                    transform_of, toleranced))
             for component in output.components:
                 if (output.kind, component) in VECTOR_COMPONENTS:
                     index: tuple[int, ...] = (start, start + 1, start + 2)
@@ -163,6 +171,35 @@ class ErrorModel:
         self.kinematics_function = ca.Function("kinematics", [x], [ca.densify(ca.vertcat(*ends))])
         self._mapped: dict[tuple[str, int], Any] = {}
         self._jitted: dict[str, Any] = {}
+
+    def _differential_transform(self, ca: Any, transforms: Sequence[Transform], argument: Any,
+                                elementary_of: Any, kind: str) -> Any:
+        """Rows of the differential transform ``sum_j (dT/da_j) T^-1 Da_j`` (twist or frame).
+
+        The paper's eq. 7-12: ``dT/da = P Q P^-1 T`` with ``P`` the chain before the
+        transform that ``a`` enters and ``Q`` its generator, so each column is the transform's
+        unit twist carried to the base frame: a translation along axis ``e`` of frame ``P``
+        gives ``d = R_P e``; a rotation about it gives ``delta = R_P e`` and ``d = p_P x
+        (R_P e)``. This is the exact derivative (the same numbers as differentiating ``T``),
+        written so that each column depends only on the transforms before its parameter: the
+        interval bounds of the certification then see no spurious dependence.
+        """
+        position = {name: k for k, name in enumerate(self.toleranced_names)}
+        columns = [ca.SX.zeros(6, 1) for _ in position]
+        prefix = ca.SX.eye(4)
+        for transform in transforms:
+            rotation, origin = prefix[0:3, 0:3], prefix[0:3, 3]
+            axis = rotation[:, "xyz".index(transform.kind[1])]
+            if transform.kind[0] == "t":
+                unit_twist = ca.vertcat(axis, ca.SX.zeros(3, 1))
+            else:
+                unit_twist = ca.vertcat(ca.cross(origin, axis), axis)
+            for name, coefficient in transform.argument.coefficients:
+                if name in position:
+                    columns[position[name]] = columns[position[name]] + coefficient * unit_twist
+            prefix = ca.mtimes(prefix, elementary_of(transform))
+        block = ca.horzcat(*columns)
+        return block[3:6, :] if kind == "frame" else block
 
     @staticmethod
     def _output_rows(ca: Any, kind: str, chains: Sequence[str], transform_of: Any,
@@ -386,7 +423,9 @@ def motion_box(problem: Problem) -> tuple[NDArray[np.float64], NDArray[np.float6
 
 def poses_to_points(problem: Problem, poses: NDArray[np.float64]) -> NDArray[np.float64]:
     """Full parameter vectors for motion-variable poses, shape (N, n_motion) -> (N, n)."""
-    poses = np.asarray(poses, dtype=float).reshape(-1, len(problem.motion_parameters))
+    poses = np.asarray(poses, dtype=float)
+    count = poses.shape[0] if poses.ndim > 1 else 1
+    poses = poses.reshape(count, len(problem.motion_parameters))
     points = np.repeat(nominal_vector(problem)[None, :], poses.shape[0], axis=0)
     motion = [i for i, p in enumerate(problem.parameters) if p.is_motion]
     points[:, motion] = poses

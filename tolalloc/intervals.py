@@ -75,7 +75,8 @@ _TWO_PI_DOWN = float(np.nextafter(2 * np.pi, -_INF))
 # Row-wise clamps and signs of a stacked (2, N) result: row 0 lower ends, row 1 upper ends.
 _CLAMP_LO = np.array([[-_INF], [-_MAXF]])
 _CLAMP_HI = np.array([[_MAXF], [_INF]])
-_SIGN = np.array([[-1.0], [1.0]])
+_SIGN_EPS = np.array([[-_EPS], [_EPS]])
+_SIGN_ABS = np.array([[-_ABS], [_ABS]])
 #: Margin [periods] of the peak / pole tests of sin, cos and tan: far above the rounding error
 #: of ``(x - c) / period`` (a few 1e-16 relative), far below anything that changes a bound:
 #: a peak at distance delta of an end point changes the value there by delta^2 / 2.
@@ -172,13 +173,18 @@ def _buffer(a: Any, b: Any) -> Any:
 
 
 def _round_rows(r: Any) -> Pair:
-    """Round a fresh ``(2, N)`` result (row 0 lower, row 1 upper) outward like _dn / _up."""
-    np.clip(r, _CLAMP_LO, _CLAMP_HI, out=r)
+    """Round a fresh ``(2, N)`` result (row 0 lower, row 1 upper) outward like _dn / _up.
+
+    ``r -+ |r| eps`` moves each end point at least half an ulp outward (see :func:`_dn`); the
+    ``-+ 1e-300`` then covers subnormal and zero results.  Overflowed end points are first
+    clamped (``+inf`` lower to the largest float, ``-inf`` upper to minus it).
+    """
+    np.minimum(r, _CLAMP_HI, out=r)
+    np.maximum(r, _CLAMP_LO, out=r)
     t = np.abs(r)
-    t *= _EPS
-    t += _ABS
-    t *= _SIGN
+    t *= _SIGN_EPS
     r += t
+    r += _SIGN_ABS
     return r[0], r[1]
 
 
@@ -777,9 +783,7 @@ class IntervalFunction:
                 if name in _UNARY_NAMES:
                     program.append((_UNARY, _UNARY_NAMES[name], args[0], 0, outs[0], jump))
                 elif name in _BINARY_NAMES:
-                    program.append(
-                        (_BINARY, _BINARY_NAMES[name], args[0], args[1], outs[0], jump)
-                    )
+                    program.append((_BINARY, _BINARY_NAMES[name], args[0], args[1], outs[0], jump))
                 else:
                     raise NotImplementedError(
                         f"IntervalFunction: casadi operation {name} (instruction {k} of "

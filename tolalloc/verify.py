@@ -663,7 +663,7 @@ class _Evaluator:
             self._mapped = self.function.map("verify_map", "serial", MAP_SIZE, [2], [])
         buffer, call = self._mapped.buffer()
         nominal = np.ascontiguousarray(self.nominal, dtype=float)
-        buffer.set_arg(2, memoryview(nominal))
+        buffer.set_arg(2, memoryview(nominal))  # type: ignore[arg-type]
         poses = np.ascontiguousarray(poses, dtype=float)
         deviations = np.ascontiguousarray(deviations, dtype=float)
         scratch = None
@@ -714,12 +714,12 @@ class _Evaluator:
                 logs[name] = se3_log(transform)  # (rho, w): dx dy dz rx ry rz
             else:
                 logs[name] = so3_log(rotation)  # rx ry rz
-        first_row = {}
+        first_row: dict[str, int] = {}
         for index, row in enumerate(self.model.rows):
             first_row.setdefault(row.output, index)
         for k, component in enumerate(self.components):
             if component in self.direct:
-                nonlinear[:, k] = raw[:, self.direct[component]]
+                nonlinear[:, k] = raw[:, int(self.direct[component])]
                 continue
             rows = logs[component.output]
             if component.is_vector:

@@ -1,4 +1,4 @@
-"""Tests of tolalloc.allocation: the programme on a finite set of cuts, and the exchange loop.
+"""Tests of tolalloc.programme: the programme on a finite set of cuts, and the exchange loop.
 
 Every test states its independent reference: a closed-form optimum (Lagrange / KKT), a
 root-find or SciPy optimiser, brute-force enumeration of every option combination, or an
@@ -20,7 +20,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.optimize import brentq, linprog, minimize
 
-from tolalloc.allocation import (
+from tolalloc.programme import (
     FEASIBILITY_RTOL,
     Cut,
     exchange,
@@ -627,7 +627,8 @@ def test_exchange_reports_infeasible() -> None:
 
 
 def test_exchange_stops_cycling_with_a_solver_error() -> None:
-    """An oracle that keeps reporting an active, met cut is a tolerance problem: SolverError."""
+    """Reference: the optimum t = 0.01 lies on the cut and meets it, so an oracle that keeps
+    reporting it is a tolerance problem: one re-solve, then a SolverError."""
     specs = [continuous("a", ReciprocalCost(0.0, 1.0), 1e-4, 1.0)]
     cut = Cut(0, "worst-case", np.array([1.0]), 0.01)
     with pytest.raises(SolverError, match="cycling"):
@@ -640,6 +641,7 @@ def test_exchange_stops_cycling_with_a_solver_error() -> None:
 
 
 def test_invalid_cuts_are_rejected() -> None:
+    """Reference: the documented preconditions (c >= 0, limit > 0, one coefficient a spec)."""
     with pytest.raises(ValueError, match=">= 0"):
         Cut(0, "worst-case", np.array([1.0, -1.0]), 1.0)
     with pytest.raises(ValueError, match="limit"):
@@ -653,7 +655,7 @@ def test_highs_prints_nothing_on_stdout() -> None:
     """The CLI's --json output must stay clean: HiGHS's start-up banner is suppressed."""
     code = textwrap.dedent("""
         import numpy as np
-        from tolalloc.allocation import Cut, solve_programme
+        from tolalloc.programme import Cut, solve_programme
         from tolalloc.tolerances import Option, ToleranceSpec
         spec = ToleranceSpec("a", "options", "length",
                              options=(Option("x", 0.001, 2.0), Option("y", 0.01, 1.0)))

@@ -1,0 +1,243 @@
+"""Proven worst cases over the continuous workspace, for a problem's components.
+
+:mod:`tolalloc.certify` gives the branch and bound and the interval bounds; this module applies
+them to a problem: for each result line of ``analyze`` or ``allocate`` it proves an upper bound
+(``bound``) of the component's worst case over the whole workspace box, not just the samples.
+
+What is proven
+--------------
+For every pose in the box of motion ranges, the exact first-order worst case (``sum_j |J_ij|
+t_j``; for a vector component the largest length over the deviation box; for rss the root sum
+square) is at most ``bound``. The bound comes from interval evaluation of the CasADi expression
+graph of the Jacobian (rounded outward) on the leaves of a branch-and-bound partition of the
+box, with the mean-value (centred) form where the functions are smooth. A motion variable is
+left out of a component's partition only when the interval enclosure of the derivative of the
+component's rows with respect to it is exactly zero over the whole box (a proof that the
+component does not depend on it). The search stops when the bound is within 1 % of the limit
+(of the value, without a limit) above the best value found, or earlier when the bound is below
+the limit; a box budget keeps it finite, and the bound is proven whatever the budget.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errormodel import Component, ErrorModel, motion_box, nominal_vector, poses_to_points
+from .problem import Problem
+
+RELATIVE_TOLERANCE = 0.01  #: Bound within 1 % (of the limit, else of the value) of the best.
+MAX_BOXES = 60_000  #: Box budget per group of components.
+
+
+@dataclass
+class Violation:
+    """A pose found by the proof where a requirement's worst case exceeds its limit."""
+
+    requirement: int
+    pose: NDArray  #: Motion-variable pose. [mm, rad]
+    value: float  #: Worst case there. [mm or rad]
+
+
+def _rows_function(model: ErrorModel, rows: Sequence[int], columns: Sequence[int]) -> Any:
+    """CasADi function x -> vec(J[rows, columns]) (column-major), dense."""
+    import casadi as ca
+
+    block = model._jacobian_sx[list(rows), list(columns)]
+    return ca.Function("rows", [model._x], [ca.densify(ca.vec(block))])
+
+
+def proven_dependencies(
+    problem: Problem, model: ErrorModel, function: Any
+) -> tuple[int, ...]:
+    """Motion variables (positions in the motion list) a Jacobian block may depend on.
+
+    A variable is dropped only if the interval enclosure of the block's derivative with
+    respect to it is exactly zero over the whole workspace box.
+    """
+    import casadi as ca
+
+    from .intervals import IntervalFunction
+
+    lower, upper = motion_box(problem)
+    motion = list(model.motion)
+    x = model._x
+    entries = function(x)
+    candidates = [k for k, i in enumerate(motion) if ca.depends_on(entries, x[i])]
+    if not candidates:
+        return ()
+    gradient = ca.jacobian(entries, ca.vertcat(*[x[motion[k]] for k in candidates]))
+    enclosure = IntervalFunction(ca.Function("gradient", [x], [ca.densify(ca.vec(gradient))]))
+    low = nominal_vector(problem)
+    high = low.copy()
+    low[motion] = lower
+    high[motion] = upper
+    g_lo, g_hi = enclosure(low[None, :], high[None, :])
+    per_variable = (np.abs(g_lo) + np.abs(g_hi)).reshape(len(candidates), -1)
+    return tuple(k for k, row in zip(candidates, per_variable, strict=True) if np.any(row != 0))
+
+
+def certify_results(
+    problem: Problem,
+    model: ErrorModel,
+    tolerances: NDArray,
+    results: Sequence[Any],
+    *,
+    relative_tolerance: float = RELATIVE_TOLERANCE,
+    max_boxes: int = MAX_BOXES,
+) -> list[Violation]:
+    """Set ``bound`` on every result line; return the requirement violations the proof found.
+
+    The lines of one output share one branch-and-bound tree (one interval evaluation of the
+    output's Jacobian rows per box serves all its components).
+
+    Parameters
+    ----------
+    results
+        :class:`~tolalloc.analysis.ComponentResult` lines (their ``worst_case`` and ``at`` are
+        the sampled maximum, used as the incumbent).
+    tolerances
+        Tolerance of each toleranced parameter. [mm, rad]
+    """
+    tolerances = np.asarray(tolerances, dtype=float)
+    by_output: dict[str, list[Any]] = {}
+    for result in results:
+        by_output.setdefault(result.component.output, []).append(result)
+    violations: list[Violation] = []
+    for lines in by_output.values():
+        targets = list(dict.fromkeys((r.component, r.method) for r in lines))
+        incumbent = {}
+        for r in lines:
+            key = (r.component, r.method)
+            if key not in incumbent or r.worst_case > incumbent[key][0]:
+                incumbent[key] = (r.worst_case, np.asarray(r.at, dtype=float))
+        limits = {}
+        for r in lines:
+            if r.limit is not None:
+                key = (r.component, r.method)
+                limits[key] = min(limits.get(key, np.inf), r.limit)
+        found = _certify_output(problem, model, tolerances, targets, incumbent, limits,
+                                relative_tolerance, max_boxes)
+        for r in lines:
+            bound, best_pose, best_value = found[(r.component, r.method)]
+            r.bound = bound
+            if best_value > r.worst_case:
+                # The proof found a larger value than the search: that is the worst case.
+                r.worst_case = best_value
+                r.at = best_pose
+            if r.requirement is not None and r.limit is not None and best_value > r.limit * (
+                1 + 1e-9
+            ):
+                violations.append(Violation(r.requirement, best_pose, best_value))
+    return violations
+
+
+def _certify_output(
+    problem: Problem,
+    model: ErrorModel,
+    tolerances: NDArray,
+    targets: Sequence[tuple[Component, str]],
+    incumbent: dict[tuple[Component, str], tuple[float, NDArray]],
+    limits: dict[tuple[Component, str], float],
+    relative_tolerance: float,
+    max_boxes: int,
+) -> dict[tuple[Component, str], tuple[float, NDArray, float]]:
+    """Proven bounds of several components of one output, sharing one box tree."""
+    from . import certify
+    from .analysis import component_values
+    from .intervals import restrict_inputs
+
+    rows = sorted({r for component, _ in targets for r in component.rows})
+    columns = sorted({int(c) for component, _ in targets
+                      for c in model.component_columns(component)})
+    out: dict[tuple[Component, str], tuple[float, NDArray, float]] = {}
+    if not columns:
+        for target in targets:
+            out[target] = (0.0, incumbent[target][1], 0.0)
+        return out
+    lower, upper = motion_box(problem)
+    nominal_pose = np.array([p.value for p in problem.motion_parameters])
+    weights = tolerances[columns]
+    function = _rows_function(model, rows, columns)
+    dependencies = list(proven_dependencies(problem, model, function))
+    motion = list(model.motion)
+    restricted = restrict_inputs(function, [motion[k] for k in dependencies],
+                                 nominal_vector(problem))
+    enclosure = certify.JacobianEnclosure(restricted, len(columns))
+    local = [[rows.index(r) for r in component.rows] for component, _ in targets]
+    needs_centred = any(method != "rss" for _, method in targets)
+
+    def interval_bounds(box_lower: NDArray, box_upper: NDArray) -> NDArray:
+        bounds = np.empty((box_lower.shape[0], len(targets)))
+        centred = enclosure.centred(box_lower, box_upper) if needs_centred else None
+        natural = None
+        for k, ((component, method), local_rows) in enumerate(zip(targets, local, strict=True)):
+            if method == "rss":
+                if natural is None:
+                    natural = enclosure.natural(box_lower, box_upper)
+                j_lo, j_hi = natural
+                magnitude = np.maximum(np.abs(j_lo[:, local_rows]),
+                                       np.abs(j_hi[:, local_rows])) * weights
+                squares = np.sum(magnitude * magnitude, axis=(1, 2)) * (1 + 1e-12)
+                bounds[:, k] = np.sqrt(squares) * (1 + 1e-12)
+            elif component.is_vector:
+                bounds[:, k] = certify.vector_worst_case_bounds_centred(centred, weights,
+                                                                        local_rows)
+            else:
+                bounds[:, k] = certify.scalar_worst_case_bounds_centred(centred, weights,
+                                                                        local_rows)[:, 0]
+        return bounds
+
+    def point_values(points: NDArray) -> NDArray:
+        # Lower bounds attained at the points are enough to raise the incumbents (a vertex of
+        # the deviation box found by ascent is a genuine value).
+        poses = np.repeat(nominal_pose[None, :], points.shape[0], axis=0)
+        poses[:, dependencies] = points
+        jacobian = model.jacobian(poses_to_points(problem, poses))
+        values = np.empty((points.shape[0], len(targets)))
+        for k, (component, method) in enumerate(targets):
+            values[:, k] = component_values(model, jacobian, tolerances, [component], method,
+                                            exact=False)[:, 0]
+        return values
+
+    best_values = np.array([incumbent[t][0] for t in targets])
+    best_points = np.array([incumbent[t][1][dependencies] for t in targets]).reshape(
+        len(targets), len(dependencies))
+    references = np.array([limits.get(t, max(incumbent[t][0], 1e-300)) for t in targets])
+    found = certify.certified_maxima(
+        interval_bounds, point_values, lower[dependencies], upper[dependencies],
+        n_objectives=len(targets), best_values=best_values, best_points=best_points,
+        relative_tolerance=relative_tolerance, reference=references, max_boxes=max_boxes,
+    )
+    # A bound above its limit while the best value is below it: tighten towards the limit.
+    retry = [k for k, t in enumerate(targets) if t in limits
+             and found[k].best_value <= limits[t] < found[k].bound
+             and (limits[t] - found[k].best_value) / limits[t] > 1e-6]
+    bounds = [float(f.bound) for f in found]
+    if retry:
+        margins = np.array([(limits[targets[k]] - found[k].best_value) / limits[targets[k]]
+                            for k in range(len(targets))])
+        tolerance = np.where([k in retry for k in range(len(targets))], 0.5 * margins,
+                             relative_tolerance)
+        tolerance = np.clip(tolerance, 1e-6, relative_tolerance)
+        again = certify.certified_maxima(
+            interval_bounds, point_values, lower[dependencies], upper[dependencies],
+            n_objectives=len(targets), best_values=[f.best_value for f in found],
+            best_points=np.array([f.best_point for f in found]).reshape(
+                len(targets), len(dependencies)),
+            relative_tolerance=float(tolerance.min()), reference=references,
+            max_boxes=max_boxes,
+        )
+        for k in retry:
+            bounds[k] = min(bounds[k], float(again[k].bound))
+            if again[k].best_value > found[k].best_value:
+                found[k] = again[k]
+    for k, target in enumerate(targets):
+        pose = np.array(incumbent[target][1], dtype=float, copy=True)
+        pose[dependencies] = found[k].best_point
+        out[target] = (bounds[k], pose, float(found[k].best_value))
+    return out
