@@ -487,7 +487,7 @@ def analyze_with_retry(problem, **kwargs):
 def test_analyze_reports_the_papers_baseline(femoral) -> None:
     """Paper §4 DeltaA is what `analyze` reports as "tolerances" (spec §5), in mm and deg."""
     problem, _ = femoral
-    document = analyze_with_retry(problem, certify=False).to_dict()
+    document = analyze_with_retry(problem).to_dict()
     assert list(document["tolerances"]) == list(TOLERANCED)
     np.testing.assert_allclose(list(document["tolerances"].values()), PAPER_BASELINE, rtol=1e-12)
 
@@ -576,7 +576,7 @@ def arm_worst_cases(q1: np.ndarray, q2: np.ndarray) -> tuple[np.ndarray, np.ndar
 def arm_analysis():
     problem = loads_problem(ARM)
     assert problem.workspace.grid == 4
-    result = analyze_with_retry(problem, certify=False)
+    result = analyze_with_retry(problem)
     lines = {f"{r['output']}.{r['component']}": r for r in result.to_dict()["results"]
              if r["method"] == "worst-case"}
     return problem, lines

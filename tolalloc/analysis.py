@@ -125,8 +125,8 @@ def parse_pose(problem: Problem, assignments: Mapping[str, Any]) -> NDArray:
                                expected="a parameter of the problem",
                                suggestion=close[0] if close else None)
         parameter = problem.parameter(name)
-        value = parse_quantity(raw, key=f"--at {name}").to_internal(parameter.quantity,
-                                                                    problem.units)
+        value = parse_quantity(raw, key=f"--at {name}").to_internal(
+            parameter.quantity, problem.units, key=f"--at {name}")
         point[names.index(name)] = value
     return point
 

@@ -165,6 +165,15 @@ def _certify_output(
     function = _rows_function(model, rows, columns)
     dependencies = list(proven_dependencies(problem, model, function))
     motion = list(model.motion)
+    if not dependencies:
+        # The rows are proven constant over the workspace: the value anywhere is the maximum
+        # (inflated by a few ulps for the round-off of its evaluation).
+        jacobian = model.jacobian(poses_to_points(problem, nominal_pose[None, :]))
+        for component, method in targets:
+            value = float(component_values(model, jacobian, tolerances, [component], method,
+                                           exact=True)[0, 0])
+            out[(component, method)] = (value * (1 + 1e-12), nominal_pose.copy(), value)
+        return out
     restricted = restrict_inputs(function, [motion[k] for k in dependencies],
                                  nominal_vector(problem))
     enclosure = certify.JacobianEnclosure(restricted, len(columns))

@@ -59,7 +59,10 @@ def _run(action: Callable[[], int | None]) -> None:
     try:
         code = action() or EXIT_OK
     except ProblemError as error:
-        _console(stderr=True).print(f"[bold red]error:[/] {error}", markup=True,
+        from rich.markup import escape
+
+        # Escaped: key paths such as [parameters.la.range] are not rich markup.
+        _console(stderr=True).print(f"[bold red]error:[/] {escape(str(error))}", markup=True,
                                     highlight=False)
         raise typer.Exit(EXIT_INPUT) from None
     except InfeasibleError as error:
@@ -649,6 +652,11 @@ def study(
             # Escaped: a key path such as [sweep] must not be read as console markup.
             _console(stderr=True).print(f"[bold red]error:[/] {escape(str(error))}")
             return EXIT_INPUT
+        except KeyboardInterrupt:
+            _console(stderr=True).print("interrupted: every finished case is kept in "
+                                        "results.jsonl; run the same command to resume.",
+                                        markup=False)
+            return 130
 
     def study_body() -> int:
         from .studies import load_study, run_study
@@ -870,7 +878,9 @@ def _render_verify(problem: Problem, document: dict[str, Any], what: str) -> Non
 
 def _render_infeasible(error: Any) -> None:
     console = _console(stderr=True)
-    console.print(f"[bold red]infeasible:[/] {error}")
+    from rich.markup import escape
+
+    console.print(f"[bold red]infeasible:[/] {escape(str(error))}")
     for item in getattr(error, "diagnosis", []):
         dominant = ", ".join(f"{n} {100 * s:.0f}%" for n, s in item.get("dominant", []))
         console.print(

@@ -78,7 +78,8 @@ def kinematics_key(problem: Problem) -> tuple[Any, ...]:
         (name, tuple((t.kind, t.argument) for t in transforms))
         for name, transforms in sorted(problem.chains.items())
     )
-    parameters = tuple((p.name, p.quantity, p.tolerance is not None) for p in problem.parameters)
+    parameters = tuple((p.name, p.quantity, p.tolerance is not None, p.is_motion)
+                       for p in problem.parameters)
     outputs = tuple((o.name, o.kind, o.chains) for o in problem.outputs)
     return (chains, parameters, outputs, problem.units)
 

@@ -226,7 +226,7 @@ def _quantity(raw: Any, key: str) -> Quantity:
 
 
 def _internal(raw: Any, kind: QuantityKind, units: Units, key: str) -> float:
-    return parse_quantity(raw, key=key).to_internal(kind, units)
+    return parse_quantity(raw, key=key).to_internal(kind, units, key=key)
 
 
 def _length_mm(raw: Any, units: Units, key: str, *, positive: bool = True) -> float:
@@ -292,6 +292,8 @@ def _parse_problem(data: Mapping[str, Any], source: str) -> Problem:
     first_use: dict[str, str] = {}
     for chain_name, transforms in chains.items():
         for transform in transforms:
+            # A constant with a unit of the wrong kind (tx(30 deg)) is caught here, with its key.
+            transform.argument.constant(transform.quantity, units, key=transform.key)
             for symbol in transform.argument.names:
                 if symbol not in raw_parameters:
                     raise ProblemError(
@@ -409,7 +411,7 @@ def _parse_parameter(
         else:
             fixed = parse_quantity(reference, key=tkey)
         if class_name is None:
-            tolerance_value = fixed.to_internal(quantity, units)
+            tolerance_value = fixed.to_internal(quantity, units, key=tkey)
             if tolerance_value < 0:
                 raise ProblemError("a tolerance must not be negative", key=tkey,
                                    found=reference, expected="a tolerance >= 0")
@@ -719,7 +721,7 @@ def _with_baseline(
                            baseline_cost=option.cost)
         if isinstance(raw, str):
             try:
-                value = parse_quantity(raw, key=bkey).to_internal(spec.quantity, units)
+                quantity_value = parse_quantity(raw, key=bkey)
             except ProblemError:
                 raise ProblemError(
                     "unknown baseline option",
@@ -728,6 +730,7 @@ def _with_baseline(
                     expected="one of " + ", ".join(option_names) + " or a tolerance value",
                     suggestion=_suggest(raw, option_names),
                 ) from None
+            value = quantity_value.to_internal(spec.quantity, units, key=bkey)
         else:
             value = _internal(raw, spec.quantity, units, bkey)
         if value <= 0:
@@ -876,7 +879,7 @@ def _parse_requirements(
             )
         for component in components:
             quantity = component_quantity(output.kind, component)
-            limit = limit_quantity.to_internal(quantity, units)
+            limit = limit_quantity.to_internal(quantity, units, key=f"{key}.limit")
             if limit <= 0:
                 raise ProblemError("a limit must be positive", key=f"{key}.limit",
                                    found=table["limit"], expected="a limit > 0")
@@ -898,12 +901,12 @@ def _parse_workspace(data: Mapping[str, Any]) -> Workspace:
     table = _table(data.get("workspace", {}), "workspace")
     _unknown_keys(table, ("grid", "starts"), "workspace")
     values = {}
-    for name, minimum in (("grid", 2), ("starts", 1)):
+    for name, minimum, maximum in (("grid", 2, 201), ("starts", 1, 100)):
         if name in table:
             raw = table[name]
-            if isinstance(raw, bool) or not isinstance(raw, int) or raw < minimum:
-                raise ProblemError("must be a whole number", key=f"workspace.{name}", found=raw,
-                                   expected=f"an integer >= {minimum}")
+            if isinstance(raw, bool) or not isinstance(raw, int) or not minimum <= raw <= maximum:
+                raise ProblemError("must be a whole number in range", key=f"workspace.{name}",
+                                   found=raw, expected=f"an integer from {minimum} to {maximum}")
             values[name] = raw
     return Workspace(**values)
 

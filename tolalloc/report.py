@@ -140,6 +140,28 @@ def _is_constant(values: np.ndarray) -> bool:
     return (high - low) <= 1e-9 * scale
 
 
+def _distinct_formatter() -> Any:
+    """Plain tick labels (no offset, no "1e-3" multiplier) with just enough significant
+    digits to tell every tick apart."""
+    from matplotlib import ticker
+
+    class Distinct(ticker.Formatter):
+        digits = 4
+
+        def set_locs(self, locs: Any) -> None:
+            values = [float(v) for v in locs]
+            for digits in range(3, 11):
+                labels = [num(v, digits) for v in values]
+                if len(set(labels)) == len(labels):
+                    break
+            self.digits = digits
+
+        def __call__(self, x: float, pos: Any = None) -> str:
+            return num(float(x), self.digits)
+
+    return Distinct()
+
+
 def _map_panel(figure: Figure, axes: Any, cax: Any, error_map: ErrorMap, item: Any,
                surface: bool) -> None:
     from matplotlib import colors, ticker
@@ -161,10 +183,11 @@ def _map_panel(figure: Figure, axes: Any, cax: Any, error_map: ErrorMap, item: A
     else:
         norm = colors.Normalize(vmin=low, vmax=high)
         cmap = "viridis"
-    formatter = ticker.ScalarFormatter(useOffset=False, useMathText=False)
-    formatter.set_powerlimits((-6, 6))  # plain numbers: no "1e-3" multiplier over the title
-    if constant:
-        formatter = ticker.FuncFormatter(lambda value, _: num(value, 4))
+    def formatter() -> Any:  # one per axis: a formatter belongs to the axis it formats
+        if constant:
+            return ticker.FuncFormatter(lambda value, _: num(value, 4))
+        return _distinct_formatter()
+
     (i_max, k_max), (i_min, k_min) = item.argmax, item.argmin
     if surface:
         artist = axes.plot_surface(mesh_x, mesh_y, z, cmap=cmap, norm=norm, linewidth=0,
@@ -175,12 +198,14 @@ def _map_panel(figure: Figure, axes: Any, cax: Any, error_map: ErrorMap, item: A
             axes.scatter([x[k_min]], [y[i_min]], [low], marker="v", s=50, c="blue",
                          edgecolors="white", depthshade=False, zorder=10)
         if item.limit is not None and low < item.limit < high and not constant:
+            # Projected onto the floor of the box, where the surface does not hide it.
             axes.contour(mesh_x, mesh_y, z, levels=[item.limit], colors="black",
-                         linestyles="--", offset=None)
+                         linestyles="--", offset=low, zdir="z")
+            axes.set_zlim(low, high)
         axes.set_xlim(x[0], x[-1])
         axes.set_ylim(y[0], y[-1])
-        axes.zaxis.set_major_formatter(formatter)
-        axes.zaxis.set_major_locator(ticker.MaxNLocator(4))
+        axes.zaxis.set_major_formatter(formatter())
+        axes.zaxis.set_major_locator(ticker.MaxNLocator(4, steps=[1, 2, 5, 10]))
         axes.tick_params(labelsize=7)
         axes.set_xlabel(f"{error_map.x} [{error_map.x_unit}]", fontsize=8)
         axes.set_ylabel(f"{error_map.y} [{error_map.y_unit}]", fontsize=8)
@@ -213,7 +238,7 @@ def _map_panel(figure: Figure, axes: Any, cax: Any, error_map: ErrorMap, item: A
         axes.tick_params(labelsize=8)
         axes.set_xlim(x[0], x[-1])
         axes.set_ylim(y[0], y[-1])
-    colour_bar = figure.colorbar(artist, cax=cax, format=formatter)
+    colour_bar = figure.colorbar(artist, cax=cax, format=formatter())
     colour_bar.set_label(f"{item.label} [{item.unit}]", fontsize=8)
     colour_bar.ax.tick_params(labelsize=7)
     if constant:
@@ -236,7 +261,7 @@ def _map_panel(figure: Figure, axes: Any, cax: Any, error_map: ErrorMap, item: A
         state = ("exceeded" if reference > item.limit else "not reached")
         if any(low < v < high for v in ([item.limit] if item.vector or not error_map.signed
                                         else [-item.limit, item.limit])) and not constant:
-            state = "dashed"
+            state = "dashed line"
         detail += f"\nlimit {num(item.limit, 4)} {item.unit} ({state})"
     if surface:  # a 3-D axes' title sits inside its (large) box: put it at the panel's top
         box = axes.get_position()
