@@ -375,28 +375,30 @@ def _render_analysis(problem: Problem, result: AnalysisResult, title: str = "") 
     )
     console.print(title or f"[bold]{problem.name}[/]: baseline tolerances ({problem.units.length}"
                   f", {problem.units.angle}): {tolerances}")
-    table = _table("Errors over the workspace", ["output.component", "method", "worst case",
-                                                 "bound", "rss", "limit", "ok", "at",
-                                                 "largest shares"],
+    table = _table("Errors over the workspace", ["output.component", "worst case", "bound",
+                                                 "rss", "limit", "ok", "largest shares"],
                    right=["worst case", "bound", "rss", "limit"])
+    poses = _table("Where each worst case occurs", ["output.component", "pose"])
     for line in document["results"]:
         quantity = "length" if line["component"] in ("x", "y", "z", "norm", "d", "dx", "dy",
                                                       "dz") else "angle"
         unit = _unit(problem, quantity)
         shares = sorted(line["contributions"].items(), key=lambda kv: -kv[1])[:3]
         ok = line["ok"]
+        label = f"{line['output']}.{line['component']}" + (
+            " (rss)" if line["method"] == "rss" else "")
         table.add_row(
-            f"{line['output']}.{line['component']}",
-            line["method"],
+            label,
             f"{fmt(line['worst_case'])} {unit}",
             fmt(line["bound"]),
             fmt(line["rss"]),
             fmt(line["limit"]),
             "-" if ok is None else ("[green]yes[/]" if ok else "[red]NO[/]"),
-            _pose_text(problem, line["at"]),
             ", ".join(f"{n} {100 * s:.0f}%" for n, s in shares if s > 0),
         )
+        poses.add_row(label, _pose_text(problem, line["at"]))
     console.print(table)
+    console.print(poses)
     verdict = "every requirement is met" if result.ok else "some requirements are NOT met"
     proof = (" (proven over the whole workspace)" if result.certified else "")
     if any(r.requirement is not None for r in result.results):
