@@ -36,10 +36,13 @@ from tolalloc.costs import (
 from tolalloc.errors import SolverError
 from tolalloc.tolerances import Option, Process, ToleranceSpec
 
-#: Accuracy of a relaxation's optimum: it is solved by an interior-point method without the
-#: Newton polish that the smooth continuous programmes get, and the last accepted Clarabel
-#: attempt has Clarabel's default relative gap tolerance, 1e-8.
+#: Accuracy of the reported relaxed cost against the relaxation's optimum: it is solved by an
+#: interior-point method without the Newton polish that the smooth continuous programmes get
+#: (the last accepted Clarabel attempt has Clarabel's default relative gap tolerance, 1e-8), and
+#: the reported value is a Lagrangian lower bound that also prices the cuts' feasibility slack.
 RELAX_RTOL = 1e-8
+#: The relaxed cost is a proven lower bound of the exact optimum, to rounding only.
+BOUND_RTOL = 1e-12
 
 HYPOTHESIS = settings(max_examples=150, deadline=None,
                       suppress_health_check=[HealthCheck.too_slow])
@@ -283,7 +286,7 @@ def test_discrete_matches_brute_force(problem: tuple[list[ToleranceSpec], list[C
     assert meets(cuts, sol.tolerances)
     assert sol.marginal_cost_source == "relaxation"
     # relaxation is a lower bound of the exact optimum
-    assert sol.relaxed_cost <= ref * (1 + RELAX_RTOL)
+    assert sol.relaxed_cost <= ref * (1 + BOUND_RTOL)
 
 
 @HYPOTHESIS
@@ -298,9 +301,47 @@ def test_relaxed_is_a_lower_bound_of_brute_force(
         assert sol.status == "infeasible"
         return
     assert sol.status == "optimal"
-    assert sol.total_cost <= ref * (1 + RELAX_RTOL)
+    assert sol.total_cost <= ref * (1 + BOUND_RTOL)
+    assert sol.relaxed_cost == sol.lower_bound == sol.total_cost
+    # the primal point's envelope costs are at least the bound (to the solver's accuracy)
+    assert sol.total_cost <= float(np.sum(sol.costs)) * (1 + BOUND_RTOL)
+    assert float(np.sum(sol.costs)) == pytest.approx(sol.total_cost, rel=1e-6)
     assert np.all(sol.tolerances >= [s.tightest for s in specs])
     assert np.all(sol.tolerances <= [s.loosest for s in specs])
+
+
+def test_relaxed_bound_on_a_cut_tight_at_the_tightest_options() -> None:
+    """Reference: enumeration (found by hypothesis). The rss cut is met with equality at the
+    tightest options of p2 and p3, so their relaxed ranges are ~1e-9 wide and the relaxation
+    has no interior: the interior-point primal value exceeded the exact optimum 2.0 by 2e-8."""
+    specs = [options("p0", [0.001, 0.002, 0.003], [3.5, 1.0, 0.5]),
+             options("p1", [0.001, 0.002], [1.0, 0.5]),
+             options("p2", [0.001, 0.002], [0.5, 0.25]),
+             options("p3", [0.001, 0.002], [0.5, 0.25])]
+    cuts = [Cut(0, "rss", np.array([0.0, 0.0, 0.5, 1.0]), 0.0012247448713915891)]
+    ref = brute_force(specs, cuts)
+    assert ref == 2.0
+    relaxed = solve_programme(specs, cuts, mode="relaxed")
+    exact = solve_programme(specs, cuts)
+    assert relaxed.total_cost <= ref * (1 + BOUND_RTOL)
+    assert relaxed.total_cost == pytest.approx(ref, rel=RELAX_RTOL)
+    assert exact.total_cost == pytest.approx(ref, rel=1e-12)
+    assert exact.relaxed_cost <= ref * (1 + BOUND_RTOL)
+    assert exact.lower_bound <= exact.total_cost
+
+
+def test_relaxed_bound_prices_the_feasibility_slack() -> None:
+    """Reference: enumeration, where a cut counts as met to FEASIBILITY_RTOL. The loose option
+    breaks the cut by 5e-10 (relative), within the slack, so the exact optimum is 1.0; a
+    relaxation held to the limit itself would cost 1 + 1e-6 on this steep catalogue."""
+    specs = [options("a", [0.001, 0.002], [1000.0, 1.0])]
+    cuts = [Cut(0, "worst-case", np.array([1.0]), 0.002 / (1 + 5e-10))]
+    ref = brute_force(specs, cuts)
+    assert ref == 1.0
+    relaxed = solve_programme(specs, cuts, mode="relaxed")
+    assert relaxed.total_cost <= ref * (1 + BOUND_RTOL)
+    assert relaxed.total_cost == pytest.approx(ref, rel=1e-5)
+    assert meets(cuts, relaxed.tolerances)
 
 
 @pytest.mark.parametrize("seed", range(4))
@@ -493,7 +534,7 @@ def test_processes_match_enumeration(seed: int) -> None:
         assert proc.lower <= sol.tolerances[j] <= proc.upper
         assert sol.costs[j] == pytest.approx(float(proc.cost.cost(sol.tolerances[j])), rel=1e-12)
     assert sol.marginal_cost_source == "exact"
-    assert sol.relaxed_cost <= sol.total_cost * (1 + RELAX_RTOL)
+    assert sol.relaxed_cost <= sol.total_cost * (1 + BOUND_RTOL)
 
 
 @pytest.mark.parametrize("seed", range(5))
@@ -517,7 +558,7 @@ def test_mixed_discrete_continuous_processes_match_enumeration(seed: int) -> Non
     assert sol.total_cost <= ref * (1 + 1e-7)
     assert meets(cuts, sol.tolerances)
     assert sol.marginal_cost_source == "relaxation"
-    assert sol.relaxed_cost <= sol.total_cost * (1 + RELAX_RTOL)
+    assert sol.relaxed_cost <= sol.total_cost * (1 + BOUND_RTOL)
     assert sol.lower_bound <= sol.total_cost
 
 
@@ -555,7 +596,7 @@ def test_relaxed_processes_is_the_convex_envelope() -> None:
         exact = solve_programme([spec], [cut])
         best = min(float(m.cost(min(hi, T))) for lo, hi, m in procs if lo <= T)
         assert exact.total_cost == pytest.approx(best, rel=1e-9)
-        assert exact.relaxed_cost <= exact.total_cost * (1 + RELAX_RTOL)
+        assert exact.relaxed_cost <= exact.total_cost * (1 + BOUND_RTOL)
 
 
 # ------------------------------------------------------------------------------------------

@@ -19,14 +19,14 @@ from numpy.typing import NDArray
 
 from .analysis import (
     ComponentResult,
+    WorkspaceSearch,
     baseline_tolerances,
     component_values,
     contributions,
     pose_dict,
-    workspace_maxima,
 )
 from .errormodel import Component, ErrorModel, error_model, poses_to_points
-from .errors import InfeasibleError, ProblemError
+from .errors import InfeasibleError, ProblemError, SolverError
 from .problem import Problem, Requirement
 from .programme import Cut, ExchangeResult, exchange
 
@@ -79,7 +79,8 @@ def requirement_cut(
 class RequirementOracle:
     """Most violated cut of every requirement under given tolerances, over the workspace."""
 
-    def __init__(self, problem: Problem, model: ErrorModel, *, rtol: float = RTOL) -> None:
+    def __init__(self, problem: Problem, model: ErrorModel, *, rtol: float = RTOL,
+                 search: WorkspaceSearch | None = None) -> None:
         self.problem = problem
         self.model = model
         self.rtol = rtol
@@ -88,9 +89,17 @@ class RequirementOracle:
                                                       strict=True)]
         self.calls = 0
         self.seconds = 0.0
+        self.search = search or WorkspaceSearch(problem, model, self.targets)
+        self._last: tuple[bytes, tuple[NDArray, NDArray]] | None = None
 
-    def maxima(self, tolerances: NDArray) -> tuple[NDArray, NDArray]:
-        found = workspace_maxima(self.problem, self.model, tolerances, self.targets)
+    def maxima(self, tolerances: NDArray, *, refine: bool = True) -> tuple[NDArray, NDArray]:
+        """Worst case and pose of every requirement under ``tolerances`` (full search)."""
+        key = np.asarray(tolerances, dtype=float).tobytes()
+        if refine and self._last is not None and self._last[0] == key:
+            return self._last[1]
+        found = self.search.maxima(tolerances, refine=refine)
+        if refine:
+            self._last = (key, (found.values, found.poses))
         return found.values, found.poses
 
     def cuts_at(self, tolerances: NDArray, poses: NDArray, which: Sequence[int]) -> list[Cut]:
@@ -102,12 +111,18 @@ class RequirementOracle:
         ]
 
     def __call__(self, tolerances: NDArray) -> list[Cut]:
+        """Cuts of the violated requirements: from the grid while it finds violations (cheap,
+        cached Jacobians), from the full continuous search once the grid is satisfied."""
         start = time.perf_counter()
         self.calls += 1
-        values, poses = self.maxima(tolerances)
         limits = np.array([r.limit for r in self.problem.requirements])
-        violated = [i for i in range(len(limits)) if values[i] > limits[i] * (1 + self.rtol)]
-        cuts = self.cuts_at(tolerances, poses, violated) if violated else []
+        cuts: list[Cut] = []
+        for refine in (False, True):
+            values, poses = self.maxima(tolerances, refine=refine)
+            violated = [i for i in range(len(limits)) if values[i] > limits[i] * (1 + self.rtol)]
+            if violated:
+                cuts = self.cuts_at(tolerances, poses, violated)
+                break
         self.seconds += time.perf_counter() - start
         return cuts
 
@@ -350,18 +365,34 @@ def allocate(
         certified = all(r.bound is not None and r.bound <= r.limit * (1 + RTOL)
                         for r in outcomes_results if r.limit is not None)
         if not certified:
-            tight = [f"{r.component.label}" for r in outcomes_results
-                     if r.bound is not None and r.limit is not None and r.bound > r.limit]
-            notes.append("not certified: the proven bound of " + ", ".join(tight) +
-                         " exceeds its limit by less than the proof's resolution (the "
-                         "requirement is met with no margin at all)")
+            units = problem.units
+            for r in outcomes_results:
+                if r.bound is None or r.limit is None or r.bound <= r.limit * (1 + RTOL):
+                    continue
+                unit = units.length if r.component.quantity == "length" else units.angle
+                convert = units.from_internal
+                notes.append(
+                    f"not certified: {r.component.label}'s proven bound "
+                    f"{convert(r.bound, r.component.quantity):.6g} {unit} exceeds its limit "
+                    f"{convert(r.limit, r.component.quantity):.6g} {unit} (its worst case found "
+                    f"is {convert(r.worst_case, r.component.quantity):.6g} {unit}); either the "
+                    "requirement is met with almost no margin, or the interval bound is too "
+                    "loose over this workspace within the proof's budget"
+                )
         seconds["certification"] = time.perf_counter() - start
+
+    relaxed_cost = None if solution.relaxed_cost is None else float(solution.relaxed_cost)
+    marginal_source = solution.marginal_cost_source
+    marginal_costs = dict(solution.marginal_costs)
+    # In exact mode ``relaxed_cost`` is the relaxation on the final active cuts (solved with
+    # the exact programme): a valid lower bound of the exact optimum, at most the optimum of
+    # ``--mode relaxed`` over the whole workspace (which needs its own, longer exchange).
 
     baseline_cost, baseline_feasible = _baseline(problem, model, oracle)
     # Duals below the solver's resolution are zeros (a requirement with slack costs nothing).
     scale = max(abs(float(solution.total_cost)), 1e-300)
     marginal = {i: (0.0 if abs(v) * r.limit <= 1e-7 * scale else float(v))
-                for i, v in solution.marginal_costs.items()
+                for i, v in marginal_costs.items()
                 for r in [problem.requirements[i]]}
     outcomes = [
         RequirementOutcome(requirement, r, marginal.get(i, 0.0))
@@ -378,10 +409,10 @@ def allocate(
         total_cost=float(solution.total_cost),
         baseline_cost=baseline_cost,
         baseline_feasible=baseline_feasible,
-        relaxed_cost=None if solution.relaxed_cost is None else float(solution.relaxed_cost),
+        relaxed_cost=relaxed_cost,
         requirements=outcomes,
         certified=certified,
-        marginal_cost_source=solution.marginal_cost_source,
+        marginal_cost_source=marginal_source,
         rounds=rounds,
         cuts=cuts,
         seconds=seconds,

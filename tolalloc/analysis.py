@@ -287,65 +287,130 @@ def search_dependencies(
     return out
 
 
+class WorkspaceSearch:
+    """Maximum of each (component, method) over the continuous workspace box, for any tolerances.
+
+    Each group of targets is searched over the sub-box of the motion variables it depends on
+    (:func:`search_dependencies`): a grid pass (``[workspace] grid`` per variable) ranks the
+    poses, then a batched local search refines the best ones, so that a maximum between grid
+    points is found. The grid's Jacobians do not depend on the tolerances, so they are computed
+    once and kept (within a memory budget) for every later call: the exchange of ``allocate``
+    asks for maxima under many tolerance vectors.
+    """
+
+    def __init__(
+        self,
+        problem: Problem,
+        model: ErrorModel,
+        targets: Sequence[tuple[Component, str]],
+        *,
+        cache_bytes: float = 256e6,
+    ) -> None:
+        from .workspace import grid_points
+
+        self.problem = problem
+        self.model = model
+        self.targets = list(targets)
+        self.lower, self.upper = motion_box(problem)
+        self.nominal_pose = np.array([p.value for p in problem.motion_parameters])
+        grouped: dict[tuple[int, ...], list[int]] = {}
+        dependencies_of = search_dependencies(problem, model, [c for c, _ in self.targets])
+        for k, dependencies in enumerate(dependencies_of):
+            grouped.setdefault(dependencies, []).append(k)
+        self.groups = list(grouped.items())
+        self._grid: dict[int, tuple[NDArray, NDArray]] = {}
+        budget = cache_bytes
+        for g, (dependencies, _) in enumerate(self.groups):
+            if not dependencies:
+                continue
+            count = problem.workspace.grid ** len(dependencies)
+            size = count * model.n_rows * model.n_toleranced * 8
+            if size <= budget:
+                budget -= size
+                columns = list(dependencies)
+                points = grid_points(self.lower[columns], self.upper[columns],
+                                     problem.workspace.grid)
+                self._grid[g] = (points, model.jacobian(self._points(points, columns)))
+
+    def _points(self, sub_poses: NDArray, columns: Sequence[int]) -> NDArray:
+        full = np.repeat(self.nominal_pose[None, :], sub_poses.shape[0], axis=0)
+        full[:, list(columns)] = sub_poses
+        return poses_to_points(self.problem, full)
+
+    def _values(self, jacobian: NDArray, tolerances: NDArray, members: Sequence[int],
+                exact: bool) -> NDArray:
+        out = np.empty((jacobian.shape[0], len(members)))
+        methods: dict[str, list[int]] = {}
+        for m, k in enumerate(members):
+            methods.setdefault(self.targets[k][1], []).append(m)
+        for method, indices in methods.items():
+            out[:, indices] = component_values(
+                self.model, jacobian, tolerances,
+                [self.targets[members[i]][0] for i in indices], method, exact=exact)
+        return out
+
+    def maxima(self, tolerances: NDArray, *, refine: bool = True) -> WorkspaceMaxima:
+        """Maxima under ``tolerances`` [mm, rad]; ``refine=False`` stops after the grid pass.
+
+        Values are exact at the poses returned (the search itself uses the cheap vertex ascent
+        for vector components, a lower bound that is almost always exact).
+        """
+        from .workspace import maximise_on_box
+
+        tolerances = np.asarray(tolerances, dtype=float)
+        problem = self.problem
+        values = np.empty(len(self.targets))
+        poses = np.repeat(self.nominal_pose[None, :], len(self.targets), axis=0)
+        for g, (dependencies, members) in enumerate(self.groups):
+            columns = list(dependencies)
+            if not columns:
+                jacobian = self.model.jacobian(self._points(np.zeros((1, 0)), columns))
+                values[members] = self._values(jacobian, tolerances, members, True)[0]
+                continue
+            cached = self._grid.get(g)
+            candidates = None
+            if cached is not None:
+                points, jacobian = cached
+                screened = self._values(jacobian, tolerances, members, False)
+                top = min(problem.workspace.starts, points.shape[0])
+                best = np.argsort(-screened, axis=0)[:top]  # (top, K)
+                if not refine:
+                    found_points = points[best[0]]
+                    exact = self._values(jacobian[best[0]], tolerances, members, True)
+                    for m, k in enumerate(members):
+                        values[k] = exact[m, m]
+                        poses[k, columns] = found_points[m]
+                    continue
+                candidates = points[np.unique(best.ravel())]
+
+            def evaluate(sub_poses: NDArray, exact: bool, members: Sequence[int] = members,
+                         columns: Sequence[int] = columns) -> NDArray:
+                jacobian = self.model.jacobian(self._points(sub_poses, columns))
+                return self._values(jacobian, tolerances, members, exact)
+
+            found = maximise_on_box(
+                lambda q, f=evaluate: f(q, False),
+                self.lower[columns],
+                self.upper[columns],
+                grid=problem.workspace.grid,
+                starts=problem.workspace.starts,
+                candidates=candidates,
+            )
+            exact_values = evaluate(np.asarray(found.points), True)
+            for m, k in enumerate(members):
+                values[k] = exact_values[m, m]
+                poses[k, columns] = found.points[m]
+        return WorkspaceMaxima(values, poses)
+
+
 def workspace_maxima(
     problem: Problem,
     model: ErrorModel,
     tolerances: NDArray,
     targets: Sequence[tuple[Component, str]],
 ) -> WorkspaceMaxima:
-    """Maximise each (component, method) over the continuous workspace box.
-
-    Grid sampling (``[workspace] grid``) ranks the poses (with a cheap lower bound for the vector
-    components), then a batched local search refines the best ones, so that a maximum between
-    grid points is found.
-    """
-    from .workspace import maximise_on_box
-
-    lower, upper = motion_box(problem)
-    nominal_pose = np.array([p.value for p in problem.motion_parameters])
-    values = np.empty(len(targets))
-    poses = np.repeat(nominal_pose[None, :], len(targets), axis=0)
-    # Search each group of targets over the sub-box of the motion variables it depends on.
-    groups: dict[tuple[int, ...], list[int]] = {}
-    dependencies_of = search_dependencies(problem, model, [c for c, _ in targets])
-    for k, dependencies in enumerate(dependencies_of):
-        groups.setdefault(dependencies, []).append(k)
-    for dependencies, members in groups.items():
-        group = [targets[k] for k in members]
-        methods: dict[str, list[int]] = {}
-        for m, (_, method) in enumerate(group):
-            methods.setdefault(method, []).append(m)
-        columns = list(dependencies)
-
-        def evaluate(sub_poses: NDArray, exact: bool, group=group, methods=methods,
-                     columns=columns) -> NDArray:
-            full = np.repeat(nominal_pose[None, :], sub_poses.shape[0], axis=0)
-            full[:, columns] = sub_poses
-            jacobian = model.jacobian(poses_to_points(problem, full))
-            out = np.empty((full.shape[0], len(group)))
-            for method, indices in methods.items():
-                out[:, indices] = component_values(
-                    model, jacobian, tolerances, [group[i][0] for i in indices], method,
-                    exact=exact)
-            return out
-
-        if not columns:
-            values[members] = evaluate(np.zeros((1, 0)), True)[0]
-            continue
-        # The search itself uses the cheap vertex ascent for vector components (a lower bound
-        # that is almost always exact); the value at the point found is then computed exactly.
-        found = maximise_on_box(
-            lambda q, f=evaluate: f(q, False),
-            lower[columns],
-            upper[columns],
-            grid=problem.workspace.grid,
-            starts=problem.workspace.starts,
-        )
-        exact_values = evaluate(np.asarray(found.points), True)
-        for m, k in enumerate(members):
-            values[k] = exact_values[m, m]
-            poses[k, columns] = found.points[m]
-    return WorkspaceMaxima(values, poses)
+    """Maximise each (component, method) over the continuous workspace box (one call)."""
+    return WorkspaceSearch(problem, model, targets, cache_bytes=0).maxima(tolerances)
 
 
 def analysis_targets(problem: Problem, model: ErrorModel) -> list[tuple[Component, str, int | None]]:

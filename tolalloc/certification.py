@@ -32,6 +32,7 @@ from .problem import Problem
 
 RELATIVE_TOLERANCE = 0.01  #: Bound within 1 % (of the limit, else of the value) of the best.
 MAX_BOXES = 60_000  #: Box budget per group of components.
+MAX_SECONDS: float | None = None  #: No time budget: results must not depend on the load of the machine.
 
 
 @dataclass
@@ -221,9 +222,10 @@ def _certify_output(
         interval_bounds, point_values, lower[dependencies], upper[dependencies],
         n_objectives=len(targets), best_values=best_values, best_points=best_points,
         relative_tolerance=relative_tolerance, reference=references, max_boxes=max_boxes,
+        max_seconds=MAX_SECONDS,
     )
     # A bound above its limit while the best value is below it: tighten towards the limit.
-    retry = [k for k, t in enumerate(targets) if t in limits
+    retry = [k for k, t in enumerate(targets) if t in limits and found[k].converged
              and found[k].best_value <= limits[t] < found[k].bound
              and (limits[t] - found[k].best_value) / limits[t] > 1e-6]
     bounds = [float(f.bound) for f in found]
@@ -239,7 +241,7 @@ def _certify_output(
             best_points=np.array([f.best_point for f in found]).reshape(
                 len(targets), len(dependencies)),
             relative_tolerance=float(tolerance.min()), reference=references,
-            max_boxes=max_boxes,
+            max_boxes=max_boxes, max_seconds=MAX_SECONDS,
         )
         for k in retry:
             bounds[k] = min(bounds[k], float(again[k].bound))

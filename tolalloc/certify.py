@@ -755,6 +755,7 @@ def certified_maxima(
     reference: float | ArrayLike | None = None,
     max_boxes: int = 200_000,
     batch: int = 512,
+    max_seconds: float | None = None,
 ) -> list[CertifiedMaximum]:
     """Proven maxima of ``K`` objectives over one box, sharing the box tree.
 
@@ -798,6 +799,9 @@ def certified_maxima(
     max_boxes
         Largest number of boxes to bound; when reached the results are proven but may not be
         converged.
+    max_seconds
+        Time budget; when it runs out the results are likewise proven but may not be
+        converged.
     batch
         Boxes split per iteration.
 
@@ -832,12 +836,17 @@ def certified_maxima(
         scale = ref if ref is not None else np.maximum(incumbent, 0.0)
         return rel * scale + absolute
 
+    import time
+
+    deadline = None if max_seconds is None else time.perf_counter() + max_seconds
     while True:
         tol = tolerance(state.inc)
         # Discard, per objective, the boxes whose bound is within tolerance of the incumbent.
         state.retire(state.alive & (state.ub <= (state.inc + tol)[None, :]))
         active = np.flatnonzero(np.any(state.alive, axis=0))
         if active.size == 0 or state.processed + 2 > max_boxes:
+            break
+        if deadline is not None and time.perf_counter() > deadline:
             break
         # Select, per unconverged objective, its boxes of largest bound.
         per = max(1, batch // active.size)

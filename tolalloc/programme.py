@@ -71,9 +71,32 @@ hull of the union of its processes' epigraphs (the perspective formulation with 
 ``[0, 1]``), i.e. the greatest convex function below the cheapest process able to hold ``t``,
 over the union of the ranges. Both lie below the true cost at every tolerance the exact problem
 can choose, and the feasible tolerances are the same, so the relaxed optimum is a lower bound of
-the exact optimum (to the accuracy of the interior-point solution, ~1e-9 relative; a relaxation
-gets no Newton polish). Bound tightening only narrows the relaxed ranges, which changes nothing
-of the relaxed optimum. In mode exact the relaxation is solved too (``relaxed_cost``).
+the exact optimum. Bound tightening only narrows the relaxed ranges, which changes nothing of
+the relaxed optimum. In mode exact the relaxation is solved too (``relaxed_cost``).
+
+The relaxation is solved by Clarabel (no Newton polish unless every block is continuous), so its
+primal value is only accurate to the interior-point tolerance and may exceed the relaxed optimum
+-- and with it the exact optimum -- by ~1e-8 relative. The *reported* relaxed cost is therefore
+``min(primal value, Lagrangian bound)``, where the Lagrangian bound is the dual function at the
+relaxation's multipliers ``mu >= 0`` (clipped to >= 0, whatever their accuracy), evaluated
+exactly: by weak duality, for every tolerance vector the exact problem may choose::
+
+    cost(t) >= sum_j min_{t_j} [cost_j(t_j) + a_j t_j + q_j t_j^2] - mu . (1 + rho)
+
+(``a = mu_wc A``, ``q = mu_rss Q``, ``rho = feasibility_rtol``: the exact problem may use the
+cuts' slack, so the bound does too -- squared for rss cuts). The minimum is separable and taken
+over what the exact problem can choose per parameter: the options up to the tightened bound
+(a finite minimum), each process on its clipped range and every continuous range (the minimiser
+of ``f + a t + q t^2`` is bracketed by bisection, then ``q t^2`` is replaced by its tangent
+there, a valid under-estimator, and the minimum taken in closed form); parameters held
+constant contribute their tightest tolerance and least cost. Less a margin of 64 ulps of the
+summed magnitudes for rounding, ``relaxed_cost`` is a lower bound of the exact optimum (of the
+optimum of the enumeration, cuts met to ``feasibility_rtol``) to rounding, ~1e-15 relative,
+whatever the solver's accuracy. It lies below the relaxed optimum by at most the solver's
+error in the multipliers (typically 1e-12 relative) plus ``mu . rho``-ish (the price of the
+slack, ~1e-9 times the ratio of multipliers to cost). In mode relaxed ``total_cost`` is this
+bound, while ``tolerances`` and ``costs`` are the relaxation's primal point and its envelope
+costs (``sum(costs)`` may exceed ``total_cost`` by the solver's accuracy).
 
 Marginal costs
 --------------
@@ -209,21 +232,25 @@ class ProgrammeSolution:
         Option or process name per parameter (``None`` for continuous parameters and for
         relaxed tolerances that are no option).
     costs
-        ``(n,)`` cost per parameter (fixed: 0). In mode relaxed, the relaxed (envelope) costs.
+        ``(n,)`` cost per parameter (fixed: 0). In mode relaxed, the relaxed (envelope) costs at
+        the relaxation's primal point.
     total_cost
-        Sum of ``costs`` (NaN when infeasible).
+        Sum of ``costs`` (NaN when infeasible). In mode relaxed, ``relaxed_cost`` (a proven
+        lower bound of the exact optimum, at most ``sum(costs)``).
     marginal_costs
         ``{requirement: -d(total cost)/d(limit) >= 0}`` [cost per output unit].
     marginal_cost_source
         ``"exact"`` (duals of the problem itself), ``"relaxation"`` (duals of the relaxation,
         for discrete parameters) or ``"none"`` (infeasible).
     relaxed_cost
-        Optimum of the convex relaxation, a lower bound of the exact optimum (NaN if infeasible).
+        Optimum of the convex relaxation as a proven lower bound of the exact optimum (to
+        rounding): the smaller of the relaxation's primal value and the Lagrangian dual bound at
+        its multipliers (see the module docstring; NaN if infeasible).
     cut_duals
         Marginal cost of each cut, aligned with the input cuts [cost per output unit], or None.
     lower_bound
-        Lower bound of the optimum: the outer-approximation bound (exact choices), else the
-        convex programme's optimum (to solver accuracy).
+        Lower bound of the optimum: the outer-approximation bound (exact choices), else
+        ``relaxed_cost``, and never above ``total_cost``.
     cut_values
         The error of every cut at ``tolerances`` (``sum c t``, resp. ``sqrt(sum c t^2)``).
     violated_cuts
@@ -632,8 +659,10 @@ def _relaxed_blocks(prep: _Prepared) -> tuple[list[_Block], _Fixing]:
     """The relaxation's free tolerances, and the values of the parameters it holds constant.
 
     Built from every non-dominated option (envelope) and every process (hull), on the
-    tightened range; a range that collapsed is the constant at the tightest tolerance, where
-    the envelope (hull) equals the cheapest option (process) able to hold it.
+    tightened range; a range that collapsed (to 1e-9) is the constant at the tightest
+    tolerance, with the least cost the exact problem can have in that range (the cheapest option
+    or process able to hold a tolerance of the range): a tighter tolerance never violates a cut,
+    so the constant stays a relaxation.
     """
     fixing = _const_fixing(prep)
     blocks = []
@@ -643,7 +672,12 @@ def _relaxed_blocks(prep: _Prepared) -> tuple[list[_Block], _Fixing]:
             assert p.env_costs is not None
             upper = min(upper, float(p.env_taus[-1]))
             if upper <= p.tightest * (1 + 1e-9):
-                fixing.t[p.index], fixing.cost[p.index] = p.tightest, float(p.env_costs[0])
+                # the cheapest option the exact problem may still choose (the tightest one,
+                # unless options lie within 1e-9 of it)
+                fixing.t[p.index] = p.tightest
+                reach = upper * (1 + 1e-12)  # rounding in the tightening only weakens
+                fixing.cost[p.index] = float(np.min(p.env_costs[p.env_taus <= reach],
+                                                    initial=p.env_costs[0]))
                 continue
             slopes, intercepts = _lower_hull(p.env_taus, p.env_costs)
             blocks.append(_Block(p.index, "env", p.tightest, upper, p.scale,
@@ -652,15 +686,21 @@ def _relaxed_blocks(prep: _Prepared) -> tuple[list[_Block], _Fixing]:
             lowest = min(pr.lower for pr in p.env_processes)
             upper = min(upper, max(pr.upper for pr in p.env_processes))
             if upper <= lowest * (1 + 1e-9):
+                # the cheapest any process may cost within the collapsed range (costs decrease)
+                reach = upper * (1 + 1e-12)
                 fixing.t[p.index] = lowest
-                fixing.cost[p.index] = min(float(pr.cost.cost(lowest))
-                                           for pr in p.env_processes if pr.lower == lowest)
+                fixing.cost[p.index] = min(float(pr.cost.cost(min(pr.upper, reach)))
+                                           for pr in p.env_processes if pr.lower <= reach)
                 continue
             scale = math.sqrt(lowest * upper) if lowest > 0 else upper
             blocks.append(_Block(p.index, "hull", lowest, upper, scale,
                                  processes=p.env_processes))
         elif p.kind == "cont":
             blocks.append(_Block(p.index, "cont", p.tightest, p.loosest, p.scale, model=p.model))
+        elif p.kind == "const" and p.model is not None and p.relax_upper is not None:
+            # a continuous range that collapsed in the tightening: its cost at the bound
+            fixing.cost[p.index] = min(fixing.cost[p.index],
+                                       float(p.model.cost(p.relax_upper * (1 + 1e-12))))
     return blocks, fixing
 
 
@@ -1006,6 +1046,121 @@ def _solve_convex(blocks: Sequence[_Block], A: np.ndarray, Q: np.ndarray,
             costs[i] = total
             weights[i] = lam_v
     return _ConvexResult(t, costs, mu_w * c0, mu_r * c0, weights)
+
+
+def _model_linear_min(model: CostModel, lo: float, hi: float, c: float) -> float:
+    """``min f(t) + c t`` over ``[lo, hi]`` in closed form (``f`` convex and decreasing).
+
+    The minimiser is the stationary point ``f'(t) = -c`` clipped to the interval (``hi`` when
+    ``c <= 0``); the value is exact to rounding.
+    """
+    if model.b == 0:
+        t = lo if c > 0 else hi
+        return model.a + c * t
+    k = _power_k(model)
+    if c <= 0:
+        t = hi
+    elif k is not None:
+        t = min(max(math.exp((math.log(k * model.b) - math.log(c)) / (k + 1.0)), lo), hi)
+    else:
+        assert isinstance(model, ExponentialCost)
+        t = min(max(model.tau * (math.log(model.b) - math.log(model.tau * c)), lo), hi)
+    value = (_value_slope(model, t)[0] if t > 0 or k is None else math.inf) + c * t
+    # f >= a on t >= 0: the trivial bound when the stationary point under- or overflows
+    return value if math.isfinite(value) else model.a + min(c * lo, c * hi)
+
+
+def _model_quadratic_min(model: CostModel, lo: float, hi: float, c: float, q: float) -> float:
+    """A lower bound of ``min f(t) + c t + q t^2`` over ``[lo, hi]`` (``q >= 0``), exact to
+    rounding.
+
+    The minimiser ``t0`` is bracketed by bisection on the increasing derivative; since
+    ``q t^2 >= q (2 t0 t - t0^2)`` for every ``t``, the minimum of ``f(t) + (c + 2 q t0) t -
+    q t0^2``, in closed form, is a lower bound, equal to the minimum when ``t0`` is the
+    minimiser (and to second order in the error of ``t0`` otherwise).
+    """
+    if q <= 0:
+        return _model_linear_min(model, lo, hi, c)
+
+    def slope(t: float) -> float:
+        return _value_slope(model, t)[1] + c + 2.0 * q * t
+
+    if slope(hi) <= 0:
+        t0 = hi
+    elif lo > 0 and slope(lo) >= 0:
+        t0 = lo
+    else:
+        a, b = lo, hi
+        for _ in range(200):
+            mid = 0.5 * (a + b)
+            if mid <= a or mid >= b:
+                break
+            if slope(mid) > 0:
+                b = mid
+            else:
+                a = mid
+        t0 = 0.5 * (a + b) if a > 0 else b
+    return _model_linear_min(model, lo, hi, c + 2.0 * q * t0) - q * t0 * t0
+
+
+def _lagrangian_bound(prep: _Prepared, blocks: Sequence[_Block], fixing: _Fixing,
+                      mu_wc: np.ndarray, mu_rss: np.ndarray) -> float:
+    """A lower bound of the exact optimum: the Lagrangian dual function at ``mu >= 0``.
+
+    For any multipliers ``mu_wc, mu_rss >= 0`` of the normalised rows (cost per unit ratio),
+    weak duality gives, for every tolerance vector the exact problem may choose (cuts met to
+    ``feasibility_rtol``, i.e. ``A t <= 1 + rho`` and ``Q t^2 <= (1 + rho)^2``)::
+
+        cost(t) >= cost(t) + mu_wc (A t - (1 + rho)) + mu_rss (Q t^2 - (1 + rho)^2)
+                >= sum_j min_{t_j} [cost_j(t_j) + a_j t_j + q_j t_j^2] - mu . (1 + rho)
+
+    with ``a = mu_wc A``, ``q = mu_rss Q`` (both >= 0). The minimum is separable and taken
+    exactly over what the exact problem can choose for each parameter: the non-dominated options
+    within the (tightened) range, each process on its range clipped to the tightened bound
+    (:func:`_model_quadratic_min`), the continuous range; a parameter the relaxation holds
+    constant keeps its tightest tolerance (the least it can contribute to any cut, every
+    coefficient being >= 0) and its constant cost (the cheapest it can cost). The result is a
+    valid bound whatever the accuracy of the multipliers; it is tight when they are the
+    relaxation's optimal multipliers. A margin of a few ulps of the summed magnitudes covers
+    rounding.
+    """
+    rho = prep.rho
+    free = np.array([b.param for b in blocks], dtype=int)
+    const_mask = np.ones(prep.n, dtype=bool)
+    const_mask[free] = False
+    tc = np.where(const_mask, fixing.t, 0.0)
+    a = mu_wc @ prep.A if prep.A.shape[0] else np.zeros(prep.n)
+    q = mu_rss @ prep.Q if prep.Q.shape[0] else np.zeros(prep.n)
+    terms = [float(np.sum(np.where(const_mask, fixing.cost, 0.0))),
+             float(np.sum(np.where(const_mask, a * tc + q * tc * tc, 0.0))),
+             -float(mu_wc.sum()) * (1.0 + rho), -float(mu_rss.sum()) * (1.0 + rho) ** 2]
+    for b in blocks:
+        p = prep.params[b.param]
+        aj, qj = float(a[b.param]), float(q[b.param])
+        # the options and processes beyond the tightened bound cannot be feasible; the bound
+        # is widened by 1e-12 so that rounding in the tightening can only weaken the bound
+        upper = b.upper * (1.0 + 1e-12)
+        if b.kind == "env":
+            assert p.env_taus is not None and p.env_costs is not None
+            keep = p.env_taus <= upper
+            keep[0] = True
+            taus, costs = p.env_taus[keep], p.env_costs[keep]
+            terms.append(float(np.min(costs + aj * taus + qj * taus * taus)))
+        elif b.kind == "cont":
+            assert b.model is not None
+            terms.append(_model_quadratic_min(b.model, b.lower, b.upper, aj, qj))
+        else:
+            terms.append(min(_model_quadratic_min(pr.cost, pr.lower, min(pr.upper, upper),
+                                                  aj, qj)
+                             for pr in b.processes if pr.lower <= upper))
+    value = math.fsum(terms) if all(math.isfinite(v) for v in terms) else math.nan
+    if not math.isfinite(value):  # multipliers out of range: the bound at mu = 0 is finite
+        if np.any(mu_wc != 0) or np.any(mu_rss != 0):
+            return _lagrangian_bound(prep, blocks, fixing, np.zeros_like(mu_wc),
+                                     np.zeros_like(mu_rss))
+        return -math.inf
+    magnitude = math.fsum(abs(v) for v in terms)
+    return value - 64.0 * sys.float_info.epsilon * magnitude
 
 
 @dataclass
@@ -1524,7 +1679,7 @@ def solve_programme(
         The active constraints; every cut has ``len(specs)`` coefficients.
     mode
         ``"exact"``: exact optimum over the options and processes; ``"relaxed"``: the convex
-        relaxation (a lower bound).
+        relaxation (``total_cost`` a proven lower bound of the exact optimum).
     feasibility_rtol
         A cut counts as met when its error is at most ``limit * (1 + feasibility_rtol)``.
 
@@ -1562,7 +1717,11 @@ def solve_programme(
     has_processes = any(spec.kind == "processes" for spec in specs)
     blocks, fixing = _relaxed_blocks(prep)
     t_r, cost_r, mu_wc, mu_rss, weights = _convex_on(prep, blocks, fixing)
-    relaxed_cost = float(cost_r.sum())
+    # the relaxation's primal value is only as accurate as the interior-point solution; the
+    # Lagrangian dual function at its multipliers is a lower bound of the exact optimum whatever
+    # their accuracy (see _lagrangian_bound), and so is the primal value whenever it is smaller
+    relaxed_cost = min(float(cost_r.sum()),
+                       _lagrangian_bound(prep, blocks, fixing, mu_wc, mu_rss))
     weight_map = {b.param: w for b, w in zip(blocks, weights, strict=True)}
 
     if mode == "relaxed":

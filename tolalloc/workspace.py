@@ -88,6 +88,7 @@ def maximise_on_box(
     screen: Objective | None = None,
     chunk: int = 50_000,
     seed: int = 0,
+    candidates: ArrayLike | None = None,
 ) -> BoxMaximum:
     """Maximise every component of a vectorised objective over a box.
 
@@ -127,6 +128,10 @@ def maximise_on_box(
         Largest number of points per call of ``objective`` or ``screen``, ``>= 1``.
     seed
         Seed of the random poll directions (the result is deterministic).
+    candidates
+        Optional points ``(M, d)`` inside the box that replace the grid of step 1 (e.g. the
+        best poses of an earlier search); the first step of the local search is still the
+        grid spacing ``1 / (grid - 1)`` of the box.
 
     Returns
     -------
@@ -154,13 +159,26 @@ def maximise_on_box(
         return BoxMaximum(values[0].copy(), np.zeros((values.shape[1], 0)), tracker.evaluations)
 
     # 1. Grid pass: the `count` best distinct grid points (flat indices) per component.
-    total = grid**d
+    if candidates is not None:
+        pool = np.clip(np.asarray(candidates, dtype=np.float64).reshape(-1, d), lo, hi)
+        total = pool.shape[0]
+        if total == 0:
+            raise ValueError("candidates must hold at least one point")
+
+        def points_of(index: NDArray[np.intp]) -> NDArray[np.float64]:
+            return pool[index]
+    else:
+        total = grid**d
+
+        def points_of(index: NDArray[np.intp]) -> NDArray[np.float64]:
+            return _grid_chunk(index, grid, lo, hi)
+
     count = min(starts, total)
     best_index: NDArray[np.intp] | None = None
     best_value: NDArray[np.float64] | None = None
     for first in range(0, total, chunk):
         index = np.arange(first, min(first + chunk, total))
-        points = _grid_chunk(index, grid, lo, hi)
+        points = points_of(index)
         if screen is None:
             values = tracker.evaluate(points)
         else:
@@ -171,11 +189,11 @@ def maximise_on_box(
     components = best_value.shape[1]
     if screen is not None and components > 0:
         unique, inverse = np.unique(best_index, return_inverse=True)
-        true_values = tracker.evaluate(_grid_chunk(unique, grid, lo, hi))
+        true_values = tracker.evaluate(points_of(unique))
         best_value = true_values[inverse.reshape(best_index.shape), np.arange(components)]
 
     # 2. Pattern search in unit coordinates u in [0, 1]^d, one row per (start, component).
-    unit = np.stack(np.unravel_index(best_index.ravel(), (grid,) * d), axis=-1) / (grid - 1)
+    unit = (points_of(best_index.ravel()) - lo) / (hi - lo)
     value = _nan_to_low(best_value.ravel())
     component = np.tile(np.arange(components), count)
     step = np.full(unit.shape[0], 1.0 / (grid - 1))
