@@ -20,12 +20,6 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.optimize import brentq, linprog, minimize
 
-from tolalloc.programme import (
-    FEASIBILITY_RTOL,
-    Cut,
-    exchange,
-    solve_programme,
-)
 from tolalloc.costs import (
     CostModel,
     ExponentialCost,
@@ -34,6 +28,12 @@ from tolalloc.costs import (
     ReciprocalSquaredCost,
 )
 from tolalloc.errors import SolverError
+from tolalloc.programme import (
+    FEASIBILITY_RTOL,
+    Cut,
+    exchange,
+    solve_programme,
+)
 from tolalloc.tolerances import Option, Process, ToleranceSpec
 
 #: Accuracy of the reported relaxed cost against the relaxation's optimum: it is solved by an
@@ -328,6 +328,28 @@ def test_relaxed_bound_on_a_cut_tight_at_the_tightest_options() -> None:
     assert exact.total_cost == pytest.approx(ref, rel=1e-12)
     assert exact.relaxed_cost <= ref * (1 + BOUND_RTOL)
     assert exact.lower_bound <= exact.total_cost
+
+
+def test_relaxed_survives_an_rss_cut_tight_at_the_tightest_options() -> None:
+    """Reference: enumeration (found by hypothesis). The rss cut holds with equality at the
+    tightest options of all four parameters, whose relaxed ranges are slivers 1e-9 to 1e-8 wide:
+    Clarabel only reached "AlmostSolved" and both modes raised SolverError."""
+    specs = [options("p0", [0.001, 0.002, 0.003, 0.005], [0.5, 0.5, 0.5, 0.25]),
+             options("p1", [0.001, 0.01], [1.0, 0.5]),
+             options("p2", [0.001, 0.002], [2.0, 0.1]),
+             options("p3", [0.001, 0.002], [1.0, 0.5])]
+    cuts = [Cut(0, "rss", np.array([0.5, 0.109375, 1.0, 1.5]), 0.0017633419974582354),
+            Cut(1, "worst-case", np.array([0.0, 0.5, 0.0, 0.5]), 0.006),
+            Cut(2, "worst-case", np.array([0.0, 0.0, 1.0, 0.0]), 0.002)]
+    ref = brute_force(specs, cuts)
+    assert ref == 4.5
+    relaxed = solve_programme(specs, cuts, mode="relaxed")
+    assert relaxed.total_cost <= ref * (1 + BOUND_RTOL)
+    assert relaxed.total_cost == pytest.approx(ref, rel=RELAX_RTOL)
+    assert meets(cuts, relaxed.tolerances)
+    exact = solve_programme(specs, cuts)
+    assert exact.total_cost == pytest.approx(ref, rel=1e-12)
+    assert exact.relaxed_cost <= ref * (1 + BOUND_RTOL)
 
 
 def test_relaxed_bound_prices_the_feasibility_slack() -> None:

@@ -26,7 +26,7 @@ from .analysis import (
     pose_dict,
 )
 from .errormodel import Component, ErrorModel, error_model, poses_to_points
-from .errors import InfeasibleError, ProblemError, SolverError
+from .errors import InfeasibleError, ProblemError
 from .problem import Problem, Requirement
 from .programme import Cut, ExchangeResult, exchange
 
@@ -257,7 +257,8 @@ def diagnose_infeasible(
 
 
 def _component_result(problem: Problem, model: ErrorModel, oracle: RequirementOracle,
-                      tolerances: NDArray, values: NDArray, poses: NDArray) -> list[ComponentResult]:
+                      tolerances: NDArray, values: NDArray,
+                      poses: NDArray) -> list[ComponentResult]:
     jacobians = model.jacobian(poses_to_points(problem, poses))
     results = []
     for i, requirement in enumerate(problem.requirements):

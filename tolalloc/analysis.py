@@ -413,7 +413,9 @@ def workspace_maxima(
     return WorkspaceSearch(problem, model, targets, cache_bytes=0).maxima(tolerances)
 
 
-def analysis_targets(problem: Problem, model: ErrorModel) -> list[tuple[Component, str, int | None]]:
+def analysis_targets(
+    problem: Problem, model: ErrorModel
+) -> list[tuple[Component, str, int | None]]:
     """(component, method, requirement index) of every result line of ``analyze``.
 
     Every component of every output appears once (worst case, unless its only requirement is

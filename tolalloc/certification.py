@@ -32,7 +32,8 @@ from .problem import Problem
 
 RELATIVE_TOLERANCE = 0.01  #: Bound within 1 % (of the limit, else of the value) of the best.
 MAX_BOXES = 60_000  #: Box budget per group of components.
-MAX_SECONDS: float | None = None  #: No time budget: results must not depend on the load of the machine.
+#: No time budget: the results must not depend on the load of the machine.
+MAX_SECONDS: float | None = None
 
 
 @dataclass

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import difflib
 import re
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -208,18 +208,5 @@ def elementary_matrix(kind: str, value: Any, lib: Any) -> list[list[Any]]:
         rotation = [[c, zero, s], [zero, one, zero], [-s, zero, c]]
     else:
         rotation = [[c, -s, zero], [s, c, zero], [zero, zero, one]]
-    return [[*rotation[0], zero], [*rotation[1], zero], [*rotation[2], zero], [zero, zero, zero, one]]
+    return [[*row, zero] for row in rotation] + [[zero, zero, zero, one]]
 
-
-def chain_product(
-    transforms: Sequence[Transform],
-    argument_value: Callable[[Transform], Any],
-    lib: Any,
-    multiply: Callable[[Any, Any], Any],
-    identity: Any,
-) -> Any:
-    """Left-to-right product of a chain's transforms (generic over the array library)."""
-    result = identity
-    for transform in transforms:
-        result = multiply(result, elementary_matrix(transform.kind, argument_value(transform), lib))
-    return result

@@ -76,32 +76,48 @@ the relaxed optimum. In mode exact the relaxation is solved too (``relaxed_cost`
 
 The relaxation is solved by Clarabel (no Newton polish unless every block is continuous), so its
 primal value is only accurate to the interior-point tolerance and may exceed the relaxed optimum
--- and with it the exact optimum -- by ~1e-8 relative. The *reported* relaxed cost is therefore
-``min(primal value, Lagrangian bound)``, where the Lagrangian bound is the dual function at the
-relaxation's multipliers ``mu >= 0`` (clipped to >= 0, whatever their accuracy), evaluated
-exactly: by weak duality, for every tolerance vector the exact problem may choose::
+-- and with it the exact optimum -- by ~1e-8 relative (a cut met with equality at the tightest
+tolerances, which leaves the relaxation no interior, made it fail or err most). Two measures:
 
-    cost(t) >= sum_j min_{t_j} [cost_j(t_j) + a_j t_j + q_j t_j^2] - mu . (1 + rho)
+* A relaxation with envelopes or hulls is held to the cuts' slack, ``error <= limit * (1 +
+  feasibility_rtol)``, like the exact problem it bounds: it is then a relaxation of that problem
+  (which may use the slack), and a cut tight at the tightest tolerances still leaves an
+  interior. Its tolerances meet every cut to ``feasibility_rtol``, not exactly. A programme of
+  continuous parameters only is the exact programme itself and is held to the limits. Should
+  Clarabel still fail, the envelope and hull ranges narrower than 1e-6 (relative; such a cut
+  squeezes them into slivers) are held at their tightest tolerance and cost, a point of the
+  relaxation, and the programme is solved again.
+* The *reported* relaxed cost is ``min(primal value, Lagrangian bound)``. The Lagrangian bound is
+  the dual function at the relaxation's multipliers ``mu >= 0`` (whatever their accuracy),
+  evaluated exactly: by weak duality, for every tolerance vector the exact problem may choose::
 
-(``a = mu_wc A``, ``q = mu_rss Q``, ``rho = feasibility_rtol``: the exact problem may use the
-cuts' slack, so the bound does too -- squared for rss cuts). The minimum is separable and taken
-over what the exact problem can choose per parameter: the options up to the tightened bound
-(a finite minimum), each process on its clipped range and every continuous range (the minimiser
-of ``f + a t + q t^2`` is bracketed by bisection, then ``q t^2`` is replaced by its tangent
-there, a valid under-estimator, and the minimum taken in closed form); parameters held
-constant contribute their tightest tolerance and least cost. Less a margin of 64 ulps of the
-summed magnitudes for rounding, ``relaxed_cost`` is a lower bound of the exact optimum (of the
-optimum of the enumeration, cuts met to ``feasibility_rtol``) to rounding, ~1e-15 relative,
-whatever the solver's accuracy. It lies below the relaxed optimum by at most the solver's
-error in the multipliers (typically 1e-12 relative) plus ``mu . rho``-ish (the price of the
-slack, ~1e-9 times the ratio of multipliers to cost). In mode relaxed ``total_cost`` is this
-bound, while ``tolerances`` and ``costs`` are the relaxation's primal point and its envelope
-costs (``sum(costs)`` may exceed ``total_cost`` by the solver's accuracy).
+      cost(t) >= sum_j min_{t_j} [cost_j(t_j) + a_j t_j + q_j t_j^2] - mu . (1 + rho)
+
+  (``a = mu_wc A``, ``q = mu_rss Q``, ``rho = feasibility_rtol``, squared for rss rows; ``A``
+  and ``Q`` are normalised by the limits). The minimum is separable and taken over what the
+  exact problem can choose per parameter: the options up to the tightened bound (a finite
+  minimum), each process on its clipped range and every continuous range (the minimiser of
+  ``f + a t + q t^2`` is bracketed by bisection, then ``q t^2`` is replaced by its tangent there,
+  a valid under-estimator, and the minimum is taken in closed form); the parameters held
+  constant contribute their tightest tolerance and their least cost.
+
+Less a margin of 64 ulps of the summed magnitudes for rounding, ``relaxed_cost`` is thus a lower
+bound of the exact optimum -- the optimum of the enumeration of every option and process with
+the cuts met to ``feasibility_rtol`` -- to rounding (~1e-15 relative), whatever the solver's
+accuracy; the primal value is taken only when it is the smaller (it then lies below the bound,
+so below the exact optimum too). It is the relaxed optimum to the solver's accuracy: the bound
+lies below it by the effect of the multipliers' inaccuracy (typically 1e-14 relative, ~2e-9 in
+the worst random cases seen; more, up to ~1e-6, when a cut is nearly but not quite active on a
+steep catalogue, whose multiplier an interior point leaves nonzero) and, for continuous-only
+programmes, by ``mu . rho`` (the price of the slack, ~1e-9 relative); the primal value lies
+above it by at most the solver's error. In mode relaxed ``total_cost`` is this bound, while
+``tolerances`` and ``costs`` are the relaxation's primal point and its envelope costs
+(``sum(costs) >= total_cost``, by the solver's accuracy).
 
 Marginal costs
 --------------
 From the duals of the convex programme: the programme itself when every parameter is
-continuous; the relaxation when the problem has discrete parameters
+continuous; the relaxation (held to the cuts' slack) when the problem has discrete parameters
 (``marginal_cost_source = "relaxation"``: the exact optimum of a discrete problem is a step
 function of the limits); the convex sub-problem at the optimal process choice for continuous and
 processes parameters (``"exact"``). For a worst-case cut with multiplier ``lambda`` (cost per
@@ -655,17 +671,28 @@ def _lower_hull(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return slopes, hy[:-1] - slopes * hx[:-1]
 
 
-def _relaxed_blocks(prep: _Prepared) -> tuple[list[_Block], _Fixing]:
-    """The relaxation's free tolerances, and the values of the parameters it holds constant.
+#: A relaxed range narrower than this (relative) is a sliver: it arises when a cut is met with
+#: (near) equality at the tightest tolerances, and may leave the interior-point method no room.
+_SLIVER_RTOL = 1e-6
+
+
+def _relaxed_blocks(prep: _Prepared) -> tuple[list[_Block], _Fixing, set[int]]:
+    """The relaxation's free tolerances, the values of the parameters it holds constant, and
+    the slivers among the free ones.
 
     Built from every non-dominated option (envelope) and every process (hull), on the
     tightened range; a range that collapsed (to 1e-9) is the constant at the tightest
     tolerance, with the least cost the exact problem can have in that range (the cheapest option
     or process able to hold a tolerance of the range): a tighter tolerance never violates a cut,
-    so the constant stays a relaxation.
+    so the constant stays a relaxation. An envelope or hull range narrower than
+    :data:`_SLIVER_RTOL` is a *sliver* (its parameter index is in the returned set, and
+    ``fixing`` holds its tightest tolerance and the cost there): should the relaxation fail,
+    it is solved again with the slivers held there, a point of the relaxation, while the
+    Lagrangian bound, which takes the minimum over the range exactly, still sees them free.
     """
     fixing = _const_fixing(prep)
     blocks = []
+    slivers: set[int] = set()
     for p in prep.params:
         upper = p.relax_upper if p.relax_upper is not None else p.loosest
         if p.env_taus is not None:
@@ -674,14 +701,17 @@ def _relaxed_blocks(prep: _Prepared) -> tuple[list[_Block], _Fixing]:
             if upper <= p.tightest * (1 + 1e-9):
                 # the cheapest option the exact problem may still choose (the tightest one,
                 # unless options lie within 1e-9 of it)
-                fixing.t[p.index] = p.tightest
                 reach = upper * (1 + 1e-12)  # rounding in the tightening only weakens
+                fixing.t[p.index] = p.tightest
                 fixing.cost[p.index] = float(np.min(p.env_costs[p.env_taus <= reach],
                                                     initial=p.env_costs[0]))
                 continue
             slopes, intercepts = _lower_hull(p.env_taus, p.env_costs)
             blocks.append(_Block(p.index, "env", p.tightest, upper, p.scale,
                                  slopes=slopes, intercepts=intercepts))
+            if upper <= p.tightest * (1 + _SLIVER_RTOL):
+                fixing.t[p.index], fixing.cost[p.index] = p.tightest, float(p.env_costs[0])
+                slivers.add(p.index)
         elif p.env_processes:
             lowest = min(pr.lower for pr in p.env_processes)
             upper = min(upper, max(pr.upper for pr in p.env_processes))
@@ -695,13 +725,18 @@ def _relaxed_blocks(prep: _Prepared) -> tuple[list[_Block], _Fixing]:
             scale = math.sqrt(lowest * upper) if lowest > 0 else upper
             blocks.append(_Block(p.index, "hull", lowest, upper, scale,
                                  processes=p.env_processes))
+            if upper <= lowest * (1 + _SLIVER_RTOL):
+                fixing.t[p.index] = lowest
+                fixing.cost[p.index] = min(float(pr.cost.cost(lowest))
+                                           for pr in p.env_processes if pr.lower == lowest)
+                slivers.add(p.index)
         elif p.kind == "cont":
             blocks.append(_Block(p.index, "cont", p.tightest, p.loosest, p.scale, model=p.model))
         elif p.kind == "const" and p.model is not None and p.relax_upper is not None:
             # a continuous range that collapsed in the tightening: its cost at the bound
             fixing.cost[p.index] = min(fixing.cost[p.index],
                                        float(p.model.cost(p.relax_upper * (1 + 1e-12))))
-    return blocks, fixing
+    return blocks, fixing, slivers
 
 
 def _block_cost_scale(b: _Block) -> float:
@@ -1171,12 +1206,13 @@ class _Fixing:
     cost: np.ndarray  # full (n,) vector of constant costs
 
 
-def _convex_on(prep: _Prepared, blocks: list[_Block], fixing: _Fixing
+def _convex_on(prep: _Prepared, blocks: list[_Block], fixing: _Fixing, slack: float = 0.0
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[np.ndarray | None]]:
     """Solve the convex programme over ``blocks`` with every other parameter at ``fixing``.
 
-    Returns the full tolerance vector, full costs, multipliers of every worst-case and rss row
-    (cost per unit of the row's normalised right side) and the hull weights per block.
+    The cuts are held to ``error <= limit * (1 + slack)``. Returns the full tolerance vector,
+    full costs, multipliers of every worst-case and rss row (cost per unit of the row's
+    normalised right side) and the hull weights per block.
     """
     free = np.array([b.param for b in blocks], dtype=int)
     const_mask = np.ones(prep.n, dtype=bool)
@@ -1195,7 +1231,8 @@ def _convex_on(prep: _Prepared, blocks: list[_Block], fixing: _Fixing
     Qf = prep.Q[:, free]
     rw = np.flatnonzero(np.any(Af > 0, axis=1))
     rr = np.flatnonzero(np.any(Qf > 0, axis=1))
-    res = _solve_convex(blocks, Af[rw], Qf[rr], 1.0 - off_wc[rw], 1.0 - off_rss[rr])
+    res = _solve_convex(blocks, Af[rw], Qf[rr], (1.0 + slack) - off_wc[rw],
+                        (1.0 + slack) ** 2 - off_rss[rr])
     t_full[free] = res.t
     cost_full[free] = res.costs
     mu_wc[rw] = res.mu_wc
@@ -1715,14 +1752,28 @@ def solve_programme(
     has_choices = any(p.kind in ("disc", "proc") for p in prep.params)
     has_discrete = any(spec.is_discrete for spec in specs)
     has_processes = any(spec.kind == "processes" for spec in specs)
-    blocks, fixing = _relaxed_blocks(prep)
-    t_r, cost_r, mu_wc, mu_rss, weights = _convex_on(prep, blocks, fixing)
+    blocks, fixing, slivers = _relaxed_blocks(prep)
+    # a relaxation of envelopes or hulls is held to the cuts' slack, like the exact problem it
+    # bounds (a cut met with equality at the tightest tolerances then still leaves an interior);
+    # a programme of continuous parameters only is the exact programme itself, held to the
+    # limits
+    relax_slack = prep.rho if any(b.kind != "cont" for b in blocks) else 0.0
+    solved = blocks
+    try:
+        t_r, cost_r, mu_wc, mu_rss, weights = _convex_on(prep, blocks, fixing, relax_slack)
+    except SolverError:
+        if not slivers:
+            raise
+        # a cut met with (near) equality at the tightest tolerances left the interior point no
+        # room: hold the slivers at their tightest tolerance (the bound still sees them free)
+        solved = [b for b in blocks if b.param not in slivers]
+        t_r, cost_r, mu_wc, mu_rss, weights = _convex_on(prep, solved, fixing, relax_slack)
     # the relaxation's primal value is only as accurate as the interior-point solution; the
     # Lagrangian dual function at its multipliers is a lower bound of the exact optimum whatever
     # their accuracy (see _lagrangian_bound), and so is the primal value whenever it is smaller
     relaxed_cost = min(float(cost_r.sum()),
                        _lagrangian_bound(prep, blocks, fixing, mu_wc, mu_rss))
-    weight_map = {b.param: w for b, w in zip(blocks, weights, strict=True)}
+    weight_map = {b.param: w for b, w in zip(solved, weights, strict=True)}
 
     if mode == "relaxed":
         per_req, per_cut = _marginals(prep, mu_wc, mu_rss)
@@ -1739,7 +1790,8 @@ def solve_programme(
         exact_blocks = [_Block(p.index, "cont", p.tightest, p.loosest, p.scale, model=p.model)
                         for p in prep.params if p.kind == "cont"]
         exact_fixing = _const_fixing(prep)
-        same = (all(b.kind == "cont" for b in blocks) and len(blocks) == len(exact_blocks)
+        same = (relax_slack == 0.0 and all(b.kind == "cont" for b in blocks)
+                and len(blocks) == len(exact_blocks)
                 and np.array_equal(fixing.t, exact_fixing.t)
                 and np.array_equal(fixing.cost, exact_fixing.cost))
         if same:

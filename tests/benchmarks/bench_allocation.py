@@ -34,15 +34,18 @@ from __future__ import annotations
 
 import argparse
 import itertools
+import json
 import os
 import statistics
+import subprocess
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
 from tolalloc.allocation import RequirementOracle, allocate, requirement_component
-from tolalloc.analysis import search_dependencies
+from tolalloc.analysis import search_dependencies, workspace_maxima
 from tolalloc.errormodel import error_model, motion_box, poses_to_points
 from tolalloc.problem import load_problem
 from tolalloc.programme import Cut, exchange, solve_programme
@@ -146,18 +149,119 @@ def dense_cuts(problem, model, grid: int):
     return cuts, counts
 
 
+def single_programme_child(grid: int) -> None:
+    """Build the dense cuts and solve the single programme; one JSON line on stdout."""
+    problem = load_problem(ROOT / "problems" / "femoral_neck.toml")
+    model = error_model(problem)
+    lower, upper = motion_box(problem)
+    rng = np.random.default_rng(0)
+    for size in (1, 9, 81, 729, 6561, 2 * 8192):  # warm-up: JIT and the mapped functions
+        model.jacobian(poses_to_points(problem, lower + rng.random((size, lower.size))
+                                       * (upper - lower)))
+    solve_programme(problem.tolerance_specs, [], mode="exact")  # warm-up: solver imports
+    with Clock() as build:
+        cuts, counts = dense_cuts(problem, model, grid)
+    print(json.dumps({"phase": "built", "build_wall": build.wall, "build_cpu": build.cpu,
+                      "cuts": len(cuts), "counts": counts}), flush=True)
+    with Clock() as solve:
+        single = solve_programme(problem.tolerance_specs, cuts, mode="exact")
+    print(json.dumps({"phase": "solved", "solve_wall": solve.wall, "solve_cpu": solve.cpu,
+                      "status": single.status, "total_cost": float(single.total_cost),
+                      "choices": list(single.choices),
+                      "tolerances": [float(t) for t in single.tolerances]}), flush=True)
+
+
+def run_single_programme(grid: int, timeout: float) -> tuple[dict, dict | None, float]:
+    """The single programme in a child process with a time limit; (built, solved, seconds)."""
+    command = [sys.executable, str(Path(__file__).resolve()), "--single-child", str(grid)]
+    clock = time.perf_counter()
+    child = subprocess.Popen(command, stdout=subprocess.PIPE, text=True)
+    try:
+        out, _ = child.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        child.kill()  # our own child, by its handle
+        out, _ = child.communicate()
+    seconds = time.perf_counter() - clock
+    phases = {}
+    for line in out.splitlines():
+        if line.startswith("{"):
+            record = json.loads(line)
+            phases[record["phase"]] = record
+    return phases.get("built", {}), phases.get("solved"), seconds
+
+
+def report_single(problem, oracle, result, wall, cpu, pure, grid, timeout) -> None:
+    built, solved, seconds = run_single_programme(grid, timeout)
+    print(f"(b) single programme over the dense grid ({grid} per motion variable; "
+          f"child process, time limit {timeout:.0f} s)")
+    if not built:
+        print(f"  did not finish building its cuts in {seconds:.0f} s")
+        return
+    for label, variables, poses, per_pose in built["counts"]:
+        print(f"  {label:<12} grid over {', '.join(variables) or '(none)'}: {poses} poses "
+              f"x {per_pose} cut(s) = {poses * per_pose}")
+    full = grid ** len(problem.motion_parameters)
+    print(f"  total            {built['cuts']} cuts (the full {len(problem.motion_parameters)}-D "
+          f"grid has {full} poses; it only repeats these cuts)")
+    print(f"  build cuts       {built['build_wall']:.3f} s wall, {built['build_cpu']:.3f} s cpu")
+    if solved is None:
+        elapsed = seconds - built["build_wall"]
+        lower = built["build_wall"] + elapsed
+        print(f"  solve            NOT finished: stopped after {elapsed:.0f} s (time limit)")
+        print(f"  ratio            > {lower / wall:.0f}x wall against allocate ({wall:.3f} s), "
+              f"> {lower / pure.wall:.0f}x against the pure exchange (a lower bound)")
+        print(f"target             exchange >= {RATIO_TARGET:.0f}x faster: met on time "
+              "(lower bound); same answer: not known (no answer in time)")
+        return
+    print(f"  solve            {solved['solve_wall']:.3f} s wall, {solved['solve_cpu']:.3f} s "
+          f"cpu (status {solved['status']})")
+    same = False
+    if solved["status"] == "optimal":
+        print(f"  answer           cost {solved['total_cost']:.4g}: "
+              f"{choices_text(problem, solved['choices'])}")
+        found = workspace_maxima(problem, oracle.model, np.array(solved["tolerances"]),
+                                 oracle.targets)
+        limits = np.array([r.limit for r in problem.requirements])
+        ok = bool(np.all(found.values <= limits * (1 + 1e-9)))
+        print(f"  its tolerances   meet every requirement over the continuous workspace: "
+              f"{'yes' if ok else 'NO'} (largest error / limit "
+              f"{float(np.max(found.values / limits)):.4f})")
+        same_cost = abs(solved["total_cost"] - result.total_cost) <= 1e-9 * result.total_cost
+        same_choices = list(solved["choices"]) == list(result.choices)
+        same = same_cost and ok
+        choices = ("identical" if same_choices
+                   else "differ (an equal-cost tie)" if same_cost else "differ")
+        print(f"  same answer      {'yes' if same else 'NO'}: cost "
+              f"{'equal' if same_cost else 'DIFFERENT'} (exchange {result.total_cost:.4g}), "
+              f"choices {choices}")
+    total = built["build_wall"] + solved["solve_wall"]
+    ratio = total / wall
+    print(f"  ratio            {ratio:.1f}x wall (build + solve {total:.3f} s / allocate "
+          f"{wall:.3f} s), {(built['build_cpu'] + solved['solve_cpu']) / cpu:.1f}x cpu; "
+          f"solve alone {solved['solve_wall'] / wall:.1f}x; against the pure exchange "
+          f"{total / pure.wall:.1f}x")
+    verdict = "met" if ratio >= RATIO_TARGET and same else "NOT met"
+    print(f"target             exchange >= {RATIO_TARGET:.0f}x faster, same answer: {verdict}")
+
+
 # ----------------------------------------------------------------------------- main
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=3, help="timed runs (median reported)")
-    parser.add_argument("--grid", type=int, default=None,
-                        help="grid points per motion variable of the single programme "
-                             "(default: the problem's [workspace] grid)")
+    parser.add_argument("--grid", type=int, nargs="+", default=None,
+                        help="grid points per motion variable of the single programme, one run "
+                             "each (default: 5 and the problem's [workspace] grid)")
+    parser.add_argument("--single-timeout", type=float, default=60.0,
+                        help="time limit of each single programme (build + solve) [s]")
     parser.add_argument("--skip-single", action="store_true")
     parser.add_argument("--skip-arm", action="store_true")
+    parser.add_argument("--single-child", type=int, default=None, help=argparse.SUPPRESS)
     arguments = parser.parse_args()
+    if arguments.single_child is not None:
+        single_programme_child(arguments.single_child)
+        return
     load = os.getloadavg()
     print(f"load average       {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} "
           "cores (wall >> cpu below means the machine is shared)")
@@ -174,8 +278,13 @@ def main() -> None:
     oracle = RequirementOracle(problem, model)
     with Clock() as pure:
         exchanged = exchange(specs, oracle, mode="exact")
-    maxima_wall, maxima_cpu, _, _ = repeated(lambda: oracle.maxima(result.tolerances),
-                                             arguments.repeat)
+    maxima_wall, maxima_cpu, _, _ = repeated(
+        lambda: workspace_maxima(problem, model, result.tolerances, oracle.targets),
+        arguments.repeat)
+    search = getattr(oracle, "search", None)
+    if search is not None:
+        cached_wall, cached_cpu, _, _ = repeated(lambda: search.maxima(result.tolerances),
+                                                 arguments.repeat)
     solve_wall, solve_cpu, _, _ = repeated(
         lambda: solve_programme(specs, exchanged.cuts, mode="exact"), arguments.repeat)
     with Clock() as certified_clock:
@@ -191,8 +300,11 @@ def main() -> None:
           "in the pure exchange below); the rest is the final search at the answer and the "
           "baseline's feasibility search")
     print(f"  pure exchange    {pure.wall:.3f} s wall, {pure.cpu:.3f} s cpu (exchange() alone)")
-    print(f"  one oracle call  {maxima_wall:.3f} s wall, {maxima_cpu:.3f} s cpu "
-          "(workspace_maxima of every requirement)")
+    print(f"  one full search  {maxima_wall:.3f} s wall, {maxima_cpu:.3f} s cpu "
+          "(workspace_maxima of every requirement, from scratch)")
+    if search is not None:
+        print(f"  cached search    {cached_wall:.3f} s wall, {cached_cpu:.3f} s cpu "
+              "(the oracle's WorkspaceSearch.maxima, grid Jacobians kept)")
     print(f"  one programme    {solve_wall:.3f} s wall, {solve_cpu:.3f} s cpu "
           f"(solve_programme on the {len(exchanged.cuts)} active cuts)")
     print(f"  answer           cost {result.total_cost:.4g}: "
@@ -208,42 +320,12 @@ def main() -> None:
 
     # (b) single programme --------------------------------------------------------------------
     if not arguments.skip_single:
-        grid = arguments.grid or problem.workspace.grid
-        with Clock() as build_cuts:
-            cuts, counts = dense_cuts(problem, model, grid)
-        print(f"(b) single programme over the dense grid ({grid} per motion variable)")
-        for label, variables, poses, per_pose in counts:
-            print(f"  {label:<12} grid over {', '.join(variables) or '(none)'}: {poses} poses "
-                  f"x {per_pose} cut(s) = {poses * per_pose}")
-        full = grid ** len(model.motion)
-        print(f"  total            {len(cuts)} cuts (the full {len(model.motion)}-D grid has "
-              f"{full} poses; it repeats these cuts)")
-        print(f"  build cuts       {build_cuts.wall:.3f} s wall, {build_cuts.cpu:.3f} s cpu")
-        with Clock() as solve:
-            single = solve_programme(specs, cuts, mode="exact")
-        print(f"  solve            {solve.wall:.3f} s wall, {solve.cpu:.3f} s cpu "
-              f"(status {single.status})")
-        if single.status == "optimal":
-            print(f"  answer           cost {single.total_cost:.4g}: "
-                  f"{choices_text(problem, single.choices)}")
-            values, _ = oracle.maxima(np.asarray(single.tolerances, dtype=float))
-            limits = np.array([r.limit for r in problem.requirements])
-            ok = bool(np.all(values <= limits * (1 + 1e-9)))
-            worst = float(np.max(values / limits))
-            print(f"  its tolerances   meet every requirement over the continuous workspace: "
-                  f"{'yes' if ok else 'NO'} (largest error / limit {worst:.4f})")
-            same = (abs(single.total_cost - result.total_cost) <= 1e-9 * result.total_cost
-                    and list(single.choices) == list(result.choices))
-            print(f"  same answer      {'yes' if same else 'NO'} (exchange cost "
-                  f"{result.total_cost:.4g})")
-        total = build_cuts.wall + solve.wall
-        ratio = total / wall
-        print(f"  ratio            {ratio:.1f}x wall (build + solve {total:.3f} s / allocate "
-              f"{wall:.3f} s), {(build_cuts.cpu + solve.cpu) / cpu:.1f}x cpu; solve alone "
-              f"{solve.wall / wall:.1f}x; against the pure exchange {total / pure.wall:.1f}x")
-        verdict = "met" if ratio >= RATIO_TARGET else "NOT met"
-        print(f"target             exchange >= {RATIO_TARGET:.0f}x faster, same answer: "
-              f"{verdict} on time")
+        # The problem's own grid (the full dense sample), and a coarser one that finishes.
+        grids = arguments.grid or sorted({min(5, problem.workspace.grid),
+                                          problem.workspace.grid})
+        for grid in grids:
+            report_single(problem, oracle, result, wall, cpu, pure, grid,
+                          arguments.single_timeout)
 
     # (c) six-joint arm -----------------------------------------------------------------------
     if not arguments.skip_arm:

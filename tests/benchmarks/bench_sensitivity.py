@@ -261,9 +261,21 @@ def main() -> None:
     poses = lower + rng.random((arguments.poses, lower.size)) * (upper - lower)
     points = poses_to_points(problem, poses)
 
-    # Exact model: the first (cold) call compiles, maps and faults the buffers in.
+    # Exact model: the first (cold) call compiles, maps and faults the buffers in. Its parts
+    # are timed through the model's private helpers when they exist (diagnostics only).
+    parts = {}
     clock = time.perf_counter()
+    if hasattr(model, "_compiled") and hasattr(model, "_map"):
+        model._compiled("jacobian")
+        parts["JIT compile"] = time.perf_counter() - clock
+        chunk = getattr(__import__("tolalloc.errormodel", fromlist=["CHUNK"]), "CHUNK", None)
+        if chunk:
+            mark = time.perf_counter()
+            model._map("jacobian", chunk)
+            parts[f"map({chunk})"] = time.perf_counter() - mark
+    mark = time.perf_counter()
     model.jacobian(points)
+    parts["first call"] = time.perf_counter() - mark
     cold = time.perf_counter() - clock
     exact_wall, exact_cpu, exact_runs, exact = timed(lambda: model.jacobian(points),
                                                      max(7, arguments.repeat))
@@ -294,8 +306,8 @@ def main() -> None:
     print(f"model build        {build:.3f} s (CasADi graph; untimed below)")
     print(f"exact jacobian     {exact_wall:.4f} s wall, {exact_cpu:.4f} s cpu for {n} poses "
           f"(median of {len(exact_runs)}: " + ", ".join(f"{s:.4f}" for s in exact_runs) + ")")
-    print(f"                   {exact_wall / n * 1e6:.2f} us/pose; cold first call {cold:.3f} s "
-          "(JIT, map, first touch of the result buffer)")
+    print(f"                   {exact_wall / n * 1e6:.2f} us/pose; cold first use {cold:.3f} s: "
+          + ", ".join(f"{k} {v:.3f} s" for k, v in parts.items()))
     print(f"finite differences {fd_wall:.4f} s wall, {fd_cpu:.4f} s cpu "
           f"(median of {len(fd_runs)}: " + ", ".join(f"{s:.4f}" for s in fd_runs) + ")")
     print(f"                   {2 * model.n_toleranced + 1} kinematics evaluations per pose, "
