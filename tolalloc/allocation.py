@@ -429,7 +429,10 @@ def _baseline(problem: Problem, model: ErrorModel,
     costs = [s.baseline_cost for s in specs]
     cost = None if any(c is None for c in costs) else float(sum(c for c in costs if c))
     tolerances = baseline_tolerances(problem)
-    values, _ = oracle.maxima(tolerances)
-    feasible = all(v <= r.limit * (1 + RTOL) for v, r in zip(values, problem.requirements,
-                                                              strict=True))
+    limits = np.array([r.limit for r in problem.requirements])
+    # Grid values are genuine values: a violation there settles it without the refinement.
+    values, _ = oracle.maxima(tolerances, refine=False)
+    if np.all(values <= limits * (1 + RTOL)):
+        values, _ = oracle.maxima(tolerances)
+    feasible = bool(np.all(values <= limits * (1 + RTOL)))
     return cost, bool(feasible)

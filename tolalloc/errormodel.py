@@ -30,7 +30,8 @@ ROW_NAMES: dict[str, tuple[str, ...]] = {
     "twist": ("dx", "dy", "dz", "rx", "ry", "rz"),
     "distance": ("d",),
 }
-CHUNK = 8192  #: Poses per mapped call: large enough to amortise the call, small for memory.
+CHUNK = 1024  #: Poses per mapped call: the speed per pose is flat from 256 up, and larger
+#: mapped functions take longer to create.
 
 
 @dataclass(frozen=True)
@@ -291,16 +292,21 @@ class ErrorModel:
         buffer, call = self._map(which, size).buffer()
         inputs = np.empty((size, points.shape[1]))
         results = np.empty((size, width))
-        buffer.set_arg(0, memoryview(inputs.reshape(-1)))
-        buffer.set_res(0, memoryview(results.reshape(-1)))
-        for start in range(0, count, size):
-            block = points[start : start + size]
-            filled = block.shape[0]
-            inputs[:filled] = block
-            if filled < size:  # pad the last chunk with a valid pose
-                inputs[filled:] = block[-1]
+        full_chunks = count // size
+        for index in range(full_chunks):
+            # Full chunks are read from and written to the caller's arrays directly.
+            block = slice(index * size, (index + 1) * size)
+            buffer.set_arg(0, memoryview(points[block].reshape(-1)))
+            buffer.set_res(0, memoryview(out[block].reshape(-1)))
             call()
-            out[start : start + filled] = results[:filled]
+        filled = count - full_chunks * size
+        if filled:
+            inputs[:filled] = points[full_chunks * size :]
+            inputs[filled:] = points[-1]  # pad the last chunk with a valid pose
+            buffer.set_arg(0, memoryview(inputs.reshape(-1)))
+            buffer.set_res(0, memoryview(results.reshape(-1)))
+            call()
+            out[full_chunks * size :] = results[:filled]
         return out
 
     def jacobian(self, points: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -378,7 +378,7 @@ def solve_case(data: Mapping[str, Any], source: str, mode: str, case: Case) -> d
         from .problem import parse_problem
 
         problem = parse_problem(apply_values(data, case.values), source=source)
-        document = allocate(problem, mode=mode).to_dict()
+        document = allocate(problem, mode=mode).to_dict()  # type: ignore[arg-type]
         record.update(
             status="optimal" if document.get("status", "optimal") == "optimal" else "error",
             total_cost=document.get("total_cost"),
@@ -879,9 +879,9 @@ def _run_dask(study: Study, pending: Sequence[Case], scheduler: str,
             future = client.submit(_dask_case, payload, case, pure=False,
                                    key=f"tolalloc-case-{case.id}-{uuid.uuid4().hex[:8]}")
             futures.append(future)
-            cases_by_key[future.key] = case
+            cases_by_key[str(future.key)] = case
         for future in as_completed(futures, loop=client.loop):
-            case = cases_by_key[future.key]
+            case = cases_by_key[str(future.key)]
             try:
                 record = future.result()
             except Exception as error:  # a worker died repeatedly, or the task was lost
