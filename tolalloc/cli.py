@@ -106,6 +106,13 @@ def _unit(problem: Problem, quantity: str) -> str:
     return problem.units.length if quantity == "length" else problem.units.angle
 
 
+def _component_unit(problem: Problem, output: str, component: str) -> str:
+    """The file's unit of an output component (a length or an angle)."""
+    from .problem import component_quantity
+
+    return _unit(problem, component_quantity(problem.output(output).kind, component))
+
+
 def _pose_text(problem: Problem, pose: dict[str, float]) -> str:
     return ", ".join(
         f"{name}={fmt(value, 4)}" for name, value in pose.items()
@@ -380,9 +387,7 @@ def _render_analysis(problem: Problem, result: AnalysisResult, title: str = "") 
                    right=["worst case", "bound", "rss", "limit"])
     poses = _table("Where each worst case occurs", ["output.component", "pose"])
     for line in document["results"]:
-        quantity = "length" if line["component"] in ("x", "y", "z", "norm", "d", "dx", "dy",
-                                                      "dz") else "angle"
-        unit = _unit(problem, quantity)
+        unit = _component_unit(problem, line["output"], line["component"])
         shares = sorted(line["contributions"].items(), key=lambda kv: -kv[1])[:3]
         ok = line["ok"]
         label = f"{line['output']}.{line['component']}" + (
@@ -473,9 +478,7 @@ def _render_allocation(problem: Problem, document: dict[str, Any]) -> None:
                           right=["limit", "worst case", "bound", "marginal cost"])
     poses = _table("Where each worst case occurs", ["requirement", "pose"])
     for line in document["requirements"]:
-        quantity = "length" if line["component"] in ("x", "y", "z", "norm", "d", "dx", "dy",
-                                                      "dz") else "angle"
-        unit = _unit(problem, quantity)
+        unit = _component_unit(problem, line["output"], line["component"])
         label = f"{line['output']}.{line['component']}" + (
             " (rss)" if line["method"] == "rss" else "")
         requirements.add_row(
@@ -839,9 +842,7 @@ def _render_verify(problem: Problem, document: dict[str, Any], what: str) -> Non
     for t in (table, shares):
         t.box = box.SIMPLE_HEAD
     for line in document["requirements"]:
-        quantity = "length" if line["component"] in ("x", "y", "z", "norm", "d", "dx", "dy",
-                                                      "dz") else "angle"
-        unit = _unit(problem, quantity)
+        unit = _component_unit(problem, line["output"], line["component"])
         label = f"{line['output']}.{line['component']}" + (
             " (rss)" if line["method"] == "rss" else "")
         table.add_row(
