@@ -389,7 +389,7 @@ class WorkspaceSearch:
                 return self._values(jacobian, tolerances, members, exact)
 
             found = maximise_on_box(
-                lambda q, f=evaluate: f(q, False),
+                lambda q, f=evaluate: f(q, False),  # type: ignore[misc]
                 self.lower[columns],
                 self.upper[columns],
                 grid=problem.workspace.grid,

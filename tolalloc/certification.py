@@ -112,12 +112,12 @@ def certify_results(
     violations: list[Violation] = []
     for lines in by_output.values():
         targets = list(dict.fromkeys((r.component, r.method) for r in lines))
-        incumbent = {}
+        incumbent: dict[tuple[Component, str], tuple[float, NDArray]] = {}
         for r in lines:
             key = (r.component, r.method)
             if key not in incumbent or r.worst_case > incumbent[key][0]:
                 incumbent[key] = (r.worst_case, np.asarray(r.at, dtype=float))
-        limits = {}
+        limits: dict[tuple[Component, str], float] = {}
         for r in lines:
             if r.limit is not None:
                 key = (r.component, r.method)
@@ -196,9 +196,11 @@ def _certify_output(
                 squares = np.sum(magnitude * magnitude, axis=(1, 2)) * (1 + 1e-12)
                 bounds[:, k] = np.sqrt(squares) * (1 + 1e-12)
             elif component.is_vector:
+                assert centred is not None
                 bounds[:, k] = certify.vector_worst_case_bounds_centred(centred, weights,
                                                                         local_rows)
             else:
+                assert centred is not None
                 bounds[:, k] = certify.scalar_worst_case_bounds_centred(centred, weights,
                                                                         local_rows)[:, 0]
         return bounds

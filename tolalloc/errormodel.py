@@ -117,7 +117,7 @@ class ErrorModel:
         toleranced = ca.vertcat(*[x[i] for i in self.toleranced]) if self.toleranced else None
 
         def argument(transform: Transform) -> Any:
-            value = transform.argument.constant(transform.quantity, problem.units)
+            value: Any = transform.argument.constant(transform.quantity, problem.units)
             for name, coefficient in transform.argument.coefficients:
                 value = value + coefficient * symbols[name]
             return value
@@ -296,15 +296,15 @@ class ErrorModel:
         for index in range(full_chunks):
             # Full chunks are read from and written to the caller's arrays directly.
             block = slice(index * size, (index + 1) * size)
-            buffer.set_arg(0, memoryview(points[block].reshape(-1)))
-            buffer.set_res(0, memoryview(out[block].reshape(-1)))
+            buffer.set_arg(0, memoryview(points[block].reshape(-1)))  # type: ignore[arg-type]
+            buffer.set_res(0, memoryview(out[block].reshape(-1)))  # type: ignore[arg-type]
             call()
         filled = count - full_chunks * size
         if filled:
             inputs[:filled] = points[full_chunks * size :]
             inputs[filled:] = points[-1]  # pad the last chunk with a valid pose
-            buffer.set_arg(0, memoryview(inputs.reshape(-1)))
-            buffer.set_res(0, memoryview(results.reshape(-1)))
+            buffer.set_arg(0, memoryview(inputs.reshape(-1)))  # type: ignore[arg-type]
+            buffer.set_res(0, memoryview(results.reshape(-1)))  # type: ignore[arg-type]
             call()
             out[full_chunks * size :] = results[:filled]
         return out
@@ -362,7 +362,7 @@ class ErrorModel:
 
     def component_dependencies(self, component: Component) -> tuple[int, ...]:
         """Positions (in ``motion``) of the motion variables a component depends on."""
-        found = set()
+        found: set[int] = set()
         for r in component.rows:
             found.update(self.row_dependencies[r])
         return tuple(sorted(found))

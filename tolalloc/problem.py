@@ -568,7 +568,7 @@ def _discrete_options(
                                suggestion=_suggest(str(deviation), ["band", "half"]))
         factor = 1.0 if deviation == "band" else 0.5
         assert size is not None
-        options = []
+        options: list[tuple[str, float]] = []
         for index, grade in enumerate(grades):
             gkey = f"{key}.grades[{index}]"
             grade = _string(grade, gkey)
@@ -686,7 +686,7 @@ def _discrete_costs(
         if value < 0:
             raise ProblemError("a cost must not be negative", key=f"{ckey}.{raw_name}",
                                found=raw_cost, expected="a cost >= 0")
-        by_name[canonical] = value
+        by_name[str(canonical)] = value
     missing = [n for n in names if n not in by_name]
     if missing:
         raise ProblemError(f"no cost for option {missing[0]!r}", key=ckey,

@@ -76,10 +76,10 @@ def _plain_figure(width: float, height: float) -> Figure:
 
 
 def _rect(figure: Figure, left: float, bottom: float, width: float,
-          height: float) -> list[float]:
+          height: float) -> tuple[float, float, float, float]:
     """An axes rectangle given in inches from the figure's lower left corner."""
     w, h = figure.get_size_inches()
-    return [left / w, bottom / h, width / w, height / h]
+    return (left / w, bottom / h, width / w, height / h)
 
 
 def _png_bytes(figure: Figure) -> bytes:
@@ -306,7 +306,7 @@ def map_figure(error_map: ErrorMap, *, surface: bool = False, columns: int = 3) 
         if surface:
             axes = figure.add_axes(_rect(figure, left + 0.05, bottom, PANEL_WIDTH - 1.3,
                                          PANEL_HEIGHT - 0.05), projection="3d")
-            axes.set_box_aspect(None, zoom=0.82)
+            axes.set_box_aspect(None, zoom=0.82)  # type: ignore[call-arg]
         else:
             axes = figure.add_axes(_rect(figure, left + 0.72, bottom + 0.55,
                                          PANEL_WIDTH - 0.72 - 1.32, PANEL_HEIGHT - 0.55 - 0.78))

@@ -204,8 +204,9 @@ class Units:
                     expected="'length' or 'angle'",
                     suggestion=_closest(str(name), KINDS),
                 )
-        values = {kind: _table_unit(mapping[kind], kind, f"{key}.{kind}") for kind in mapping}
-        return cls(**values)  # type: ignore[arg-type]
+        values = {kind: _table_unit(mapping[kind], kind, f"{key}.{kind}")  # type: ignore[arg-type]
+                  for kind in mapping}
+        return cls(**values)
 
     def factor(self, kind: Kind) -> float:
         """Internal units per file unit: mm per file length unit, rad per file angle unit."""

@@ -239,7 +239,9 @@ def _tied_sign(x: NDArray[np.float64], tol: NDArray[np.float64]) -> NDArray[np.f
     return (x > tol).astype(np.float64) - (x < -tol)
 
 
-def _sq_length(signs: NDArray[np.float64], g: NDArray[np.float64]) -> NDArray[np.float64]:
+def _sq_length(
+    signs: NDArray[np.float64], g: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Vertices ``signs @ g`` ``(B, S, 3)`` and their squared lengths ``(B, S)``."""
     v = signs @ g
     return v, np.einsum("...k,...k->...", v, v)
