@@ -379,3 +379,24 @@ def test_resuming_with_another_problem_or_mode_is_refused(tmp_path):
                        encoding="utf-8")
     with pytest.raises(ProblemError, match="another problem or mode"):
         run_study(load_study(relaxed), jobs=1, out=out)
+
+
+def test_uncertified_study_gives_the_same_answers_faster(reference, tmp_path):
+    """`[study] certify = false` skips the proofs only: every case's status, cost and choices
+    equal the certified reference run, and no case claims a proof."""
+    path = write_study(tmp_path, extra="[study]\ncertify = false\n")
+    study = load_study(path)
+    assert study.certify is False
+    result = run_study(study, jobs=1, out=tmp_path / "out")
+    assert digest(result.ordered()) == digest(reference.ordered())
+    assert all(not r.get("certified") for r in result.ordered() if r["status"] == "optimal")
+    certified = [r for r in reference.ordered() if r["status"] == "optimal"]
+    assert certified and all(r.get("certified") for r in certified)
+
+
+def test_certify_setting_must_be_a_boolean(tmp_path):
+    """A non-boolean `[study] certify` is invalid input (exit 2, naming the key)."""
+    path = write_study(tmp_path, extra='[study]\ncertify = "no"\n')
+    result = CliRunner().invoke(app, ["study", str(path)])
+    assert result.exit_code == 2, result.output
+    assert "study.certify" in result.output

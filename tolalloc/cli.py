@@ -420,6 +420,9 @@ def allocate(
         "--mode", help="exact: discrete catalogues by an exact mixed-integer programme (zero "
         "gap); relaxed: every catalogue relaxed to a continuous tolerance (a lower bound).")
     ] = "exact",
+    certify: Annotated[bool, typer.Option(
+        "--certify/--no-certify", help="Prove every requirement's bound over the continuous "
+        "workspace (default). --no-certify is faster and reports certified: false.")] = True,
     json_output: JsonOption = False,
 ) -> None:
     """Least-cost tolerances meeting every requirement over the whole workspace."""
@@ -432,7 +435,7 @@ def allocate(
             raise ProblemError("unknown mode", key="--mode", found=mode,
                                expected='"exact" or "relaxed"')
         problem = _load(file)
-        result = compute(problem, mode=mode)  # type: ignore[arg-type]
+        result = compute(problem, mode=mode, certify=certify)  # type: ignore[arg-type]
         document = result.to_dict()
         if json_output:
             _print_json(document)

@@ -59,7 +59,7 @@ from .errors import InfeasibleError, ProblemError
 
 STUDY_KEYS = ("problem", "name", "mode", "combine", "sweep", "study")
 SWEEP_KEYS = ("key", "values")
-SETTINGS_KEYS = ("jobs",)
+SETTINGS_KEYS = ("jobs", "certify")
 MODES = ("exact", "relaxed")
 COMBINES = ("product", "zip")
 STATUSES = ("optimal", "infeasible", "error")
@@ -100,6 +100,7 @@ class Study:
     combine: str = "product"
     sweeps: tuple[Sweep, ...] = ()
     jobs: int | None = None
+    certify: bool = True  #: Prove every case's bound (``[study] certify``); off is faster.
 
     @property
     def keys(self) -> tuple[str, ...]:
@@ -113,7 +114,10 @@ class Study:
         return apply_values(self.problem_data, values)
 
     def fingerprint(self) -> str:
-        return _sha256({"problem": self.problem_data, "mode": self.mode})
+        settings: dict[str, Any] = {"problem": self.problem_data, "mode": self.mode}
+        if not self.certify:  # (kept out of the hash when on, so older journals still match)
+            settings["certify"] = False
+        return _sha256(settings)
 
 
 def _canonical(value: Any) -> Any:
@@ -244,6 +248,10 @@ def parse_study(data: Mapping[str, Any], *, source: str = "<string>",
         if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
             raise ProblemError("must be a whole number >= 1", file=file, key="study.jobs",
                                found=jobs, expected="the number of worker processes")
+    certify = settings.get("certify", True)
+    if not isinstance(certify, bool):
+        raise ProblemError("must be true or false", file=file, key="study.certify",
+                           found=certify, expected="true (prove every case) or false (faster)")
 
     raw_sweeps = data.get("sweep")
     if not isinstance(raw_sweeps, list) or not raw_sweeps:
@@ -303,7 +311,7 @@ def parse_study(data: Mapping[str, Any], *, source: str = "<string>",
         _check_key(problem_data, sweep, index, file, str(problem_path))
     return Study(name=name.strip(), source=source, problem_source=str(problem_path),
                  problem_data=problem_data, mode=mode, combine=combine, sweeps=tuple(sweeps),
-                 jobs=jobs)
+                 jobs=jobs, certify=certify)
 
 
 def _check_key(data: Mapping[str, Any], sweep: Sweep, index: int, file: str,
@@ -366,7 +374,8 @@ def _jsonable(value: Any) -> Any:
     return str(value)
 
 
-def solve_case(data: Mapping[str, Any], source: str, mode: str, case: Case) -> dict[str, Any]:
+def solve_case(data: Mapping[str, Any], source: str, mode: str, case: Case,
+               certify: bool = True) -> dict[str, Any]:
     """Run one case (deep copy, swept values, validation, allocation); never raises."""
     start = time.perf_counter()
     record: dict[str, Any] = {
@@ -378,7 +387,8 @@ def solve_case(data: Mapping[str, Any], source: str, mode: str, case: Case) -> d
         from .problem import parse_problem
 
         problem = parse_problem(apply_values(data, case.values), source=source)
-        document = allocate(problem, mode=mode).to_dict()  # type: ignore[arg-type]
+        document = allocate(problem, mode=mode,  # type: ignore[arg-type]
+                            certify=certify).to_dict()
         record.update(
             status="optimal" if document.get("status", "optimal") == "optimal" else "error",
             total_cost=document.get("total_cost"),
@@ -404,14 +414,14 @@ _WORKER: dict[str, Any] = {}
 
 
 def _init_worker(queue: Any, lifeline: Any, data: dict[str, Any], source: str,
-                 mode: str) -> None:
+                 mode: str, certify: bool = True) -> None:
     import signal
     import threading
 
     # Ctrl-C is the parent's to handle: it stops the workers itself.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     queue.cancel_join_thread()
-    _WORKER.update(queue=queue, data=data, source=source, mode=mode)
+    _WORKER.update(queue=queue, data=data, source=source, mode=mode, certify=certify)
 
     def watch() -> None:
         # Only the study's process holds the other end: end of file means it is gone (even
@@ -429,14 +439,15 @@ def _run_chunk(cases: list[Case]) -> int:
     queue = _WORKER["queue"]
     for case in cases:
         queue.put(("start", case.id, os.getpid()))
-        record = solve_case(_WORKER["data"], _WORKER["source"], _WORKER["mode"], case)
+        record = solve_case(_WORKER["data"], _WORKER["source"], _WORKER["mode"], case,
+                            _WORKER.get("certify", True))
         queue.put(("done", case.id, record))
     return len(cases)
 
 
-def _dask_case(payload: tuple[dict[str, Any], str, str], case: Case) -> dict[str, Any]:
-    data, source, mode = payload
-    return solve_case(data, source, mode, case)
+def _dask_case(payload: tuple[dict[str, Any], str, str, bool], case: Case) -> dict[str, Any]:
+    data, source, mode, certify = payload
+    return solve_case(data, source, mode, case, certify)
 
 
 # --------------------------------------------------------------------------- the journal
@@ -783,7 +794,7 @@ def _run_local(study: Study, pending: Sequence[Case], jobs: int,
         pool = ProcessPoolExecutor(max_workers=min(jobs, len(remaining)), mp_context=context,
                                    initializer=_init_worker,
                                    initargs=(messages, lifeline, study.problem_data,
-                                             study.problem_source, study.mode))
+                                             study.problem_source, study.mode, study.certify))
         broken = False
         try:
             futures = [pool.submit(_run_chunk, chunk)
@@ -871,7 +882,8 @@ def _run_dask(study: Study, pending: Sequence[Case], scheduler: str,
                            expected="the address of a running scheduler, e.g. tcp://host:8786"
                            ) from None
     try:
-        [payload] = client.scatter([(study.problem_data, study.problem_source, study.mode)],
+        [payload] = client.scatter([(study.problem_data, study.problem_source, study.mode,
+                                     study.certify)],
                                    broadcast=True, hash=False)
         futures = []
         cases_by_key: dict[str, Case] = {}

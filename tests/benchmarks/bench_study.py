@@ -56,6 +56,9 @@ def main() -> int:
                         help="separate processes actually run (extrapolated to 200)")
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--keep", type=Path, default=None, help="keep the files here")
+    parser.add_argument("--no-certify", action="store_true",
+                        help="skip the proofs on both sides ([study] certify = false, "
+                        "allocate --no-certify)")
     args = parser.parse_args()
 
     work = Path(tempfile.mkdtemp(prefix="bench_study_")) if args.keep is None else args.keep
@@ -64,6 +67,7 @@ def main() -> int:
     study = work / "bench_study.toml"
     study.write_text(
         'problem = "femoral_neck.toml"\nmode = "exact"\ncombine = "product"\n\n'
+        + ("[study]\ncertify = false\n\n" if args.no_certify else "") +
         f'[[sweep]]\nkey = "requirements.axis.limit"\nvalues = {json.dumps(LIMITS)}\n\n'
         f'[[sweep]]\nkey = "tolerances.joint.span"\nvalues = {json.dumps(SPANS)}\n',
         encoding="utf-8")
@@ -71,6 +75,8 @@ def main() -> int:
     out = work / "out"
     shutil.rmtree(out, ignore_errors=True)
 
+    print("proofs: " + ("skipped on both sides (--no-certify)" if args.no_certify else
+                        "every case certified, as allocate does by default"))
     print(f"{len(cases)} cases: axis limit {LIMITS[0]}..{LIMITS[-1]} deg x bearing span "
           f"{SPANS[0]}..{SPANS[-1]} mm (femoral-neck robot); work dir {work}")
     start = time.perf_counter()
@@ -96,7 +102,8 @@ def main() -> int:
 
     def separate(path: Path) -> float:
         clock = time.perf_counter()
-        result = subprocess.run([*tolalloc_command(), "allocate", str(path), "--json"],
+        flags = ["--no-certify"] if args.no_certify else []
+        result = subprocess.run([*tolalloc_command(), "allocate", str(path), "--json", *flags],
                                 capture_output=True, text=True, cwd=work)
         if result.returncode not in (0, 3):  # 3: infeasible, still a finished case
             raise RuntimeError(f"{path}: exit {result.returncode}: {result.stderr}")
