@@ -73,8 +73,6 @@ def test_femoral_allocation_is_cheaper_than_every_feasible_baseline():
     assert result.baseline_feasible is True
     assert result.baseline_cost is not None
     assert result.total_cost <= result.baseline_cost + 1e-12
-    # And the baseline tolerances themselves are a feasible point of the same programme, so
-    # tightening every limit to the baseline's own worst case cannot make it cheaper.
 
 
 def test_femoral_allocation_choices_are_catalogue_options(femoral_allocation):

@@ -78,6 +78,15 @@ def _print_json(document: Any) -> None:
     sys.stdout.write(json.dumps(document, indent=2, allow_nan=False) + "\n")
 
 
+def _emit(json_output: bool, document: Any, render: Callable[[], None]) -> int:
+    """Print ``document`` as JSON with ``--json``, else render the tables."""
+    if json_output:
+        _print_json(document)
+    else:
+        render()
+    return EXIT_OK
+
+
 def _load(path: Path | None) -> Problem:
     from .problem import load_problem
 
@@ -365,11 +374,7 @@ def analyze(file: FileArgument = None, json_output: JsonOption = False) -> None:
 
         problem = _load(file)
         result = compute(problem)
-        if json_output:
-            _print_json(result.to_dict())
-        else:
-            _render_analysis(problem, result)
-        return EXIT_OK
+        return _emit(json_output, result.to_dict(), lambda: _render_analysis(problem, result))
 
     _run(body)
 
@@ -437,11 +442,7 @@ def allocate(
         problem = _load(file)
         result = compute(problem, mode=mode, certify=certify)  # type: ignore[arg-type]
         document = result.to_dict()
-        if json_output:
-            _print_json(document)
-        else:
-            _render_allocation(problem, document)
-        return EXIT_OK
+        return _emit(json_output, document, lambda: _render_allocation(problem, document))
 
     _run(body)
 
@@ -707,11 +708,7 @@ def study(
         else:
             result = run_study(definition, jobs=jobs, scheduler=scheduler, out=out)
         document = result.to_dict()
-        if json_output:
-            _print_json(document)
-        else:
-            _render_study(result, document)
-        return EXIT_OK
+        return _emit(json_output, document, lambda: _render_study(result, document))
 
     _run(body)
 

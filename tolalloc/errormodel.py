@@ -206,32 +206,15 @@ class ErrorModel:
     @staticmethod
     def _output_rows(ca: Any, kind: str, chains: Sequence[str], transform_of: Any,
                      toleranced: Any) -> Any:
-        if kind in ("point", "line", "distance"):
-            first = transform_of(chains[0])[0:3, 3]
-            if kind == "point":
-                return ca.jacobian(first, toleranced)
-            difference = transform_of(chains[1])[0:3, 3] - first
-            length = ca.norm_2(difference)
-            if kind == "line":
-                return ca.jacobian(difference / length, toleranced)
-            return ca.jacobian(length, toleranced)
-        transform = transform_of(chains[0])
-        rotation, position = transform[0:3, 0:3], transform[0:3, 3]
-        d_rotation = ca.jacobian(ca.vec(rotation), toleranced)  # 9 x n, column-major vec(R)
-        d_position = ca.jacobian(position, toleranced)
-        columns = []
-        for j in range(toleranced.numel()):
-            # dR/da_j R^T is skew-symmetric: its axial vector is the small rotation.
-            skew = ca.mtimes(ca.reshape(d_rotation[:, j], 3, 3), rotation.T)
-            rotation_error = 0.5 * ca.vertcat(skew[2, 1] - skew[1, 2], skew[0, 2] - skew[2, 0],
-                                              skew[1, 0] - skew[0, 1])
-            if kind == "frame":
-                columns.append(rotation_error)
-            else:
-                # Translation part of (dT/da_j) T^-1: dp_j - (dR_j R^T) p.
-                columns.append(ca.vertcat(d_position[:, j] - ca.mtimes(skew, position),
-                                          rotation_error))
-        return ca.horzcat(*columns)
+        """Rows of a point, line or distance output, by automatic differentiation."""
+        first = transform_of(chains[0])[0:3, 3]
+        if kind == "point":
+            return ca.jacobian(first, toleranced)
+        difference = transform_of(chains[1])[0:3, 3] - first
+        length = ca.norm_2(difference)
+        if kind == "line":
+            return ca.jacobian(difference / length, toleranced)
+        return ca.jacobian(length, toleranced)
 
     # ------------------------------------------------------------------ evaluation
 

@@ -418,20 +418,15 @@ def tolerances_from_allocation(problem: Problem, document: Any) -> NDArray[np.fl
         missing, a parameter the problem does not tolerance, or a tolerance that is not a
         number >= 0 (file units).
     """
-    import difflib
 
     parameters = _allocation_parameters(problem, document)
     hint = _wrong_problem_hint(problem, document)
     names = [p.name for p in problem.toleranced_parameters]
     for name in parameters:
         if name not in names:
-            close = difflib.get_close_matches(str(name), names, n=1)
-            raise ProblemError(
-                f"the allocation tolerances {name!r}, which is not a toleranced parameter of "
-                f"the problem{hint}",
-                key=f"parameters.{name}", found=name,
-                expected="one of " + ", ".join(names) if names else "no parameters",
-                suggestion=close[0] if close else None)
+            _unknown_name(name, names, f"the allocation tolerances {name!r}, which is not a "
+                          f"toleranced parameter of the problem{hint}", f"parameters.{name}",
+                          "no parameters")
     values = []
     for p in problem.toleranced_parameters:
         if p.name not in parameters:
@@ -450,6 +445,16 @@ def tolerances_from_allocation(problem: Problem, document: Any) -> NDArray[np.fl
     return np.array(values, dtype=float)
 
 
+def _unknown_name(name: object, names: list[str], message: str, key: str, empty: str) -> None:
+    """Raise the error for a name the problem does not have, with the nearest one."""
+    import difflib
+
+    close = difflib.get_close_matches(str(name), names, n=1)
+    raise ProblemError(message, key=key, found=name,
+                       expected="one of " + ", ".join(names) if names else empty,
+                       suggestion=close[0] if close else None)
+
+
 def poses_from_allocation(problem: Problem, document: Any) -> NDArray[np.float64]:
     """The distinct poses ``at`` of an ``allocate --json`` document's requirements.
 
@@ -458,7 +463,6 @@ def poses_from_allocation(problem: Problem, document: Any) -> NDArray[np.float64
     ndarray, shape (K, n_motion)
         Motion-variable poses. [mm, rad]
     """
-    import difflib
 
     _allocation_parameters(problem, document)
     requirements = document.get("requirements", [])
@@ -477,13 +481,9 @@ def poses_from_allocation(problem: Problem, document: Any) -> NDArray[np.float64
             raise ProblemError("must be an object {PARAMETER: value}", key=key, found=at)
         for name in at:
             if name not in names:
-                close = difflib.get_close_matches(str(name), names, n=1)
-                raise ProblemError(
-                    f"{name!r} is not a motion variable of the problem"
-                    f"{_wrong_problem_hint(problem, document)}",
-                    key=f"{key}.{name}", found=name,
-                    expected="one of " + ", ".join(names) if names else "no motion variables",
-                    suggestion=close[0] if close else None)
+                _unknown_name(name, names, f"{name!r} is not a motion variable of the problem"
+                              f"{_wrong_problem_hint(problem, document)}", f"{key}.{name}",
+                              "no motion variables")
         pose = []
         for p in motion:
             raw = at.get(p.name)
