@@ -25,12 +25,14 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 from scipy.optimize import minimize
 
+from tolalloc import certify as certify_module
 from tolalloc.certify import (
     CentredEnclosure,
     CertifiedMaximum,
     JacobianEnclosure,
     certified_maxima,
     certified_maximum,
+    circle_grid,
     direction_grid,
     scalar_worst_case_bounds,
     scalar_worst_case_bounds_centred,
@@ -168,6 +170,64 @@ def test_direction_grid_covering_angle_holds_for_random_unit_vectors(subdivision
         assert 1.0 / cos_theta < 1.005
 
 
+def test_circle_grid_covering_angle_holds_for_random_planar_unit_vectors() -> None:
+    cos_phi, sin_phi, cos_theta = circle_grid()
+    psi = np.random.default_rng(4).uniform(0, 2 * np.pi, 200_000)
+    nearest = np.max(np.abs(np.cos(psi)[:, None] * cos_phi + np.sin(psi)[:, None] * sin_phi),
+                     axis=1)
+    assert np.all(nearest >= cos_theta)
+    assert np.degrees(np.arccos(nearest.min())) >= 0.99 * np.degrees(np.arccos(cos_theta))
+
+
+@settings(max_examples=30, deadline=None)
+@given(n=st.integers(2, 9), seed=st.integers(0, 2**32 - 1))
+def test_flat_zonotope_bound_uses_its_plane_and_is_tight(n, seed) -> None:
+    """Generators in a random plane (a line's direction change lies in the plane normal to
+    the line): the bound is at least the brute-force maximum and within the half-circle
+    grid's factor of it, and a small tilt out of the plane is still covered."""
+    rng = np.random.default_rng(seed)
+    frame, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    j = np.einsum("ck,bkj->bcj", frame[:, :2], rng.normal(size=(40, 2, n)))
+    t = rng.uniform(0.1, 1.0, n)
+    exact = zonotope_brute_force(j * t)
+    bound = vector_worst_case_bounds(j, j, t, [0, 1, 2])
+    _, _, cos_circle = circle_grid()
+    assert np.all(bound >= exact)
+    assert np.all(bound <= exact / cos_circle * (1 + 1e-9))
+    tilted = j + 1e-3 * rng.normal(size=j.shape)
+    assert np.all(vector_worst_case_bounds(tilted, tilted, t, [0, 1, 2])
+                  >= zonotope_brute_force(tilted * t))
+
+
+@settings(max_examples=30, deadline=None)
+@given(n=st.integers(2, 8), seed=st.integers(0, 2**32 - 1), flat=st.booleans())
+def test_levels_skip_or_refine_grids_and_the_bound_stays_proven(n, seed, flat) -> None:
+    """With a level (the branch and bound's retire level) the bound may skip grids where it
+    is already below the level, but must still cover the exact maximum; with a level just
+    above the exact maximum the fine grids bring it down to the level (their covering factor
+    is 1.0005, the coarse grids' 1.0046)."""
+    rng = np.random.default_rng(seed)
+    j = rng.normal(size=(30, 3, n))
+    if flat:
+        j[:, 2, :] = 0.0
+    t = rng.uniform(0.1, 1.0, n)
+    exact = zonotope_brute_force(j * t)
+    for level in (np.zeros(30), exact * rng.uniform(0.5, 1.5, 30), np.full(30, np.inf)):
+        bound = vector_worst_case_bounds(j, j, t, [0, 1, 2], enough=level)
+        assert np.all(bound >= exact)
+    _, cos_fine = direction_grid(certify_module._FINE_SUBDIVISIONS)
+    level = exact * 1.0006  # above the fine grid's factor 1 / cos_fine = 1.0005
+    assert 1 / cos_fine < 1.0006
+    close = vector_worst_case_bounds(j, j, t, [0, 1, 2], enough=level)
+    assert np.all(close <= level * (1 + 1e-9))
+    width = rng.uniform(0.0, 0.2, size=j.shape)
+    lo, hi = j - width, j + width
+    box_bound = vector_worst_case_bounds(lo, hi, t, [0, 1, 2], enough=exact)
+    for _ in range(10):
+        inside = lo + rng.uniform(size=j.shape) * (hi - lo)
+        assert np.all(box_bound >= zonotope_brute_force(inside * t))
+
+
 # --- worst-case bounds over boxes ----------------------------------------------------------------
 
 
@@ -204,6 +264,15 @@ def test_exactly_zero_rows_have_exactly_zero_bounds() -> None:
     assert np.all(vector_worst_case_bounds(lo, lo, np.ones(4), [0, 1, 2]) == 0.0)
 
 
+def point_box_factor() -> float:
+    """Largest ratio of the vector bound to the exact maximum on a point box: the sphere
+    grid's 1 / cos(theta), or for a flat set the planar bound's sqrt(1 + ratio^2) / cos of
+    the half-circle grid (see certify._longest_vector_bounds)."""
+    _, cos_sphere = direction_grid()
+    _, _, cos_circle = circle_grid()
+    return max(1 / cos_sphere, np.sqrt(1 + certify_module._PLANAR_RATIO**2) / cos_circle)
+
+
 @settings(max_examples=30, deadline=None)
 @given(
     n=st.integers(1, 8),
@@ -224,9 +293,8 @@ def test_vector_bound_is_at_least_the_exact_zonotope_maximum(n, planar, repeat, 
     t[rng.uniform(size=n) < 0.2] = 0.0
     exact = zonotope_brute_force(j * t)
     point_bound = vector_worst_case_bounds(j, j, t, [0, 1, 2])
-    _, cos_theta = direction_grid()
     assert np.all(point_bound >= exact)
-    assert np.all(point_bound <= exact / cos_theta * (1 + 1e-12) + 1e-290)
+    assert np.all(point_bound <= exact * point_box_factor() * (1 + 1e-12) + 1e-290)
     width = rng.uniform(0.0, 0.3, size=j.shape)
     lo, hi = j - width, j + width
     box_bound = vector_worst_case_bounds(lo, hi, t, [0, 1, 2])

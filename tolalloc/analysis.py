@@ -14,7 +14,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .errormodel import Component, ErrorModel, error_model, motion_box, poses_to_points
+from .errormodel import (
+    Component,
+    ErrorModel,
+    error_model,
+    motion_box,
+    nominal_vector,
+    poses_to_points,
+)
 from .errors import ProblemError
 from .problem import Problem
 from .units import parse_quantity
@@ -287,6 +294,10 @@ def search_dependencies(
     return out
 
 
+_KEPT_GRIDS = 4  #: Grid passes (Jacobians) kept per model for later searches.
+_KEPT_MAXIMA = 4096  #: Search results kept per model.
+
+
 class WorkspaceSearch:
     """Maximum of each (component, method) over the continuous workspace box, for any tolerances.
 
@@ -318,10 +329,19 @@ class WorkspaceSearch:
         for k, dependencies in enumerate(dependencies_of):
             grouped.setdefault(dependencies, []).append(k)
         self.groups = list(grouped.items())
-        self._grid: dict[int, tuple[NDArray, NDArray]] = {}
+        # What the maxima depend on besides the tolerances: problems that share it (the
+        # cases of a study that change limits or tolerance classes) share the search's
+        # results through the model.
+        box = (self.lower.tobytes(), self.upper.tobytes(), nominal_vector(problem).tobytes(),
+               problem.workspace.grid, problem.workspace.starts)
+        self._memo_key = (box, tuple((c.output, c.name, m) for c, m in self.targets))
+        grids: dict[Any, dict[int, tuple[NDArray, NDArray]]] = model.derived.setdefault(
+            ("analysis", "grids"), {})
+        grid_key = (box, tuple(dependencies for dependencies, _ in self.groups))
+        self._grid = grids.get(grid_key, {})
         budget = cache_bytes
         for g, (dependencies, _) in enumerate(self.groups):
-            if not dependencies:
+            if not dependencies or g in self._grid:
                 continue
             count = problem.workspace.grid ** len(dependencies)
             size = count * model.n_rows * model.n_toleranced * 8
@@ -331,6 +351,10 @@ class WorkspaceSearch:
                 points = grid_points(self.lower[columns], self.upper[columns],
                                      problem.workspace.grid)
                 self._grid[g] = (points, model.jacobian(self._points(points, columns)))
+        if cache_bytes > 0:
+            if len(grids) >= _KEPT_GRIDS:
+                grids.pop(next(iter(grids)))
+            grids[grid_key] = self._grid
 
     def _points(self, sub_poses: NDArray, columns: Sequence[int]) -> NDArray:
         full = np.repeat(self.nominal_pose[None, :], sub_poses.shape[0], axis=0)
@@ -355,9 +379,21 @@ class WorkspaceSearch:
         Values are exact at the poses returned (the search itself uses the cheap vertex ascent
         for vector components, a lower bound that is almost always exact).
         """
+        tolerances = np.asarray(tolerances, dtype=float)
+        memo: dict[Any, WorkspaceMaxima] = self.model.derived.setdefault(
+            ("analysis", "maxima"), {})
+        key = (self._memo_key, tolerances.tobytes(), refine)
+        found = memo.get(key)
+        if found is None:
+            found = self._maxima(tolerances, refine)
+            if len(memo) >= _KEPT_MAXIMA:
+                memo.pop(next(iter(memo)))
+            memo[key] = found
+        return WorkspaceMaxima(found.values.copy(), found.poses.copy())
+
+    def _maxima(self, tolerances: NDArray, refine: bool) -> WorkspaceMaxima:
         from .workspace import maximise_on_box
 
-        tolerances = np.asarray(tolerances, dtype=float)
         problem = self.problem
         values = np.empty(len(self.targets))
         poses = np.repeat(self.nominal_pose[None, :], len(self.targets), axis=0)

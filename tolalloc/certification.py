@@ -34,6 +34,9 @@ RELATIVE_TOLERANCE = 0.01  #: Bound within 1 % (of the limit, else of the value)
 MAX_BOXES = 60_000  #: Box budget per group of components.
 #: No time budget: the results must not depend on the load of the machine.
 MAX_SECONDS: float | None = None
+#: Memory for the interval enclosures kept per model for later proofs (all box trees). [bytes]
+ENCLOSURE_CACHE_BYTES = 256e6
+MAX_PROOFS = 4096  #: Proofs remembered per model (see ``_reused_proof``).
 
 
 @dataclass
@@ -43,6 +46,80 @@ class Violation:
     requirement: int
     pose: NDArray  #: Motion-variable pose. [mm, rad]
     value: float  #: Worst case there. [mm or rad]
+
+
+class CachedEnclosure:
+    """Centred enclosures of one Jacobian block over boxes, remembered box by box.
+
+    An enclosure depends on the box and the block's function only, not on the tolerances, and
+    the branch and bound always cuts a box the same way (at the middle of its widest side), so
+    the proofs of later tolerance vectors (the exchange's next rounds, a study's next cases)
+    meet the same boxes again: they are evaluated once. The values returned are the very
+    arrays an evaluation gives, so the proofs do not depend on what is cached. Boxes stop
+    being added when the shared ``budget`` (a one-element list of free bytes) is used up.
+    """
+
+    _FIELDS = ("box_lower", "box_upper", "centre_lower", "centre_upper", "gradient_lower",
+               "gradient_upper", "radius", "smooth")
+
+    def __init__(self, enclosure: Any, budget: list[float]) -> None:
+        self.enclosure = enclosure
+        self.budget = budget
+        self.index: dict[bytes, int] = {}
+        self.store: dict[str, NDArray] = {}
+        self.size = 0
+        self.hits = 0
+        self.misses = 0
+
+    def centred(self, lower: NDArray, upper: NDArray) -> Any:
+        from .certify import CentredEnclosure
+
+        lower = np.ascontiguousarray(lower, dtype=np.float64)
+        upper = np.ascontiguousarray(upper, dtype=np.float64)
+        keys = [a.tobytes() + b.tobytes() for a, b in zip(lower, upper, strict=True)]
+        where = np.array([self.index.get(k, -1) for k in keys], dtype=np.intp)
+        missing = np.flatnonzero(where < 0)
+        self.hits += len(keys) - missing.size
+        self.misses += missing.size
+        fresh = None
+        if missing.size:
+            fresh = self.enclosure.centred(lower[missing], upper[missing])
+            if fresh.smooth is None:
+                fresh = CentredEnclosure(**{**fresh.__dict__,
+                                            "smooth": np.ones(missing.size, dtype=bool)})
+            per_box = sum(getattr(fresh, name)[:1].nbytes for name in self._FIELDS)
+            room = int(min(missing.size, self.budget[0] // per_box))
+            if room > 0:
+                self._append(fresh, missing[:room], keys, where, room)
+                self.budget[0] -= room * per_box
+        if fresh is not None and missing.size == len(keys):
+            return fresh
+        out = {}
+        for name in self._FIELDS:
+            stored = self.store[name]
+            values = stored[np.maximum(where, 0)]
+            if fresh is not None:
+                values[missing] = getattr(fresh, name)
+            out[name] = values
+        return CentredEnclosure(**out)
+
+    def _append(self, fresh: Any, rows: NDArray, keys: list[bytes], where: NDArray,
+                room: int) -> None:
+        first = self.size
+        for name in self._FIELDS:
+            values = getattr(fresh, name)[:room]
+            stored = self.store.get(name)
+            if stored is None or stored.shape[0] < first + room:
+                capacity = max(2 * (first + room), 1024)
+                grown = np.empty((capacity, *values.shape[1:]), dtype=values.dtype)
+                if stored is not None:
+                    grown[:first] = stored[:first]
+                self.store[name] = stored = grown
+            stored[first:first + room] = values
+        for offset, row in enumerate(rows):
+            self.index[keys[row]] = first + offset
+            where[row] = first + offset
+        self.size = first + room
 
 
 def _rows_function(model: ErrorModel, rows: Sequence[int], columns: Sequence[int]) -> Any:
@@ -81,6 +158,44 @@ def proven_dependencies(
     g_lo, g_hi = enclosure(low[None, :], high[None, :])
     per_variable = (np.abs(g_lo) + np.abs(g_hi)).reshape(len(candidates), -1)
     return tuple(k for k, row in zip(candidates, per_variable, strict=True) if np.any(row != 0))
+
+
+def _block_key(problem: Problem, rows: Sequence[int], columns: Sequence[int]) -> tuple[Any, ...]:
+    """What a block's enclosures depend on besides the model: rows, columns, the nominal
+    values of the fixed parameters and the workspace box."""
+    lower, upper = motion_box(problem)
+    return (tuple(rows), tuple(columns), nominal_vector(problem).tobytes(), lower.tobytes(),
+            upper.tobytes())
+
+
+def _block(
+    problem: Problem, model: ErrorModel, rows: Sequence[int], columns: Sequence[int]
+) -> tuple[list[int], CachedEnclosure | None]:
+    """The motion variables a Jacobian block depends on and its (cached) enclosure.
+
+    Kept on the model for every later proof of the same block, nominal values and workspace
+    box (the enclosures do not depend on the tolerances).
+    """
+    from . import certify
+    from .intervals import restrict_inputs
+
+    nominal = nominal_vector(problem)
+    key = ("certification", *_block_key(problem, rows, columns))
+    cached = model.derived.get(key)
+    if cached is None:
+        function = _rows_function(model, rows, columns)
+        dependencies = list(proven_dependencies(problem, model, function))
+        enclosure = None
+        if dependencies:
+            motion = list(model.motion)
+            restricted = restrict_inputs(function, [motion[k] for k in dependencies], nominal)
+            # One memory budget for all the blocks of the model.
+            budget = model.derived.setdefault(("certification", "budget"),
+                                              [ENCLOSURE_CACHE_BYTES])
+            enclosure = CachedEnclosure(certify.JacobianEnclosure(restricted, len(columns)),
+                                        budget)
+        cached = model.derived[key] = (dependencies, enclosure)
+    return cached
 
 
 def certify_results(
@@ -122,8 +237,8 @@ def certify_results(
             if r.limit is not None:
                 key = (r.component, r.method)
                 limits[key] = min(limits.get(key, np.inf), r.limit)
-        found = _certify_output(problem, model, tolerances, targets, incumbent, limits,
-                                relative_tolerance, max_boxes)
+        found = _reused_proof(problem, model, tolerances, targets, incumbent, limits,
+                              relative_tolerance, max_boxes)
         for r in lines:
             bound, best_pose, best_value = found[(r.component, r.method)]
             r.bound = bound
@@ -136,6 +251,46 @@ def certify_results(
             ):
                 violations.append(Violation(r.requirement, best_pose, best_value))
     return violations
+
+
+def _reused_proof(
+    problem: Problem,
+    model: ErrorModel,
+    tolerances: NDArray,
+    targets: Sequence[tuple[Component, str]],
+    incumbent: dict[tuple[Component, str], tuple[float, NDArray]],
+    limits: dict[tuple[Component, str], float],
+    relative_tolerance: float,
+    max_boxes: int,
+) -> dict[tuple[Component, str], tuple[float, NDArray, float]]:
+    """:func:`_certify_output`, or an earlier proof of the same tolerances when it serves.
+
+    A proof depends on the tolerances, the block (nominal values, workspace box), the
+    incumbents from the search and, through its stopping rule only, on the limits. An earlier
+    proof of the same inputs (the exchange's next round, another case of a study with the same
+    tolerances and another limit) is reused when it meets the stopping rule under the present
+    limits (its bound within ``relative_tolerance`` of the limit above the best value) and
+    proves every limit; otherwise the proof is made again.
+    """
+    lower, upper = motion_box(problem)
+    key = ("proof", tuple((c.output, c.name, m) for c, m in targets), tolerances.tobytes(),
+           nominal_vector(problem).tobytes(), lower.tobytes(), upper.tobytes(),
+           tuple((incumbent[t][0], incumbent[t][1].tobytes()) for t in targets),
+           relative_tolerance, max_boxes)
+    proofs: dict[Any, Any] = model.derived.setdefault(("certification", "proofs"), {})
+    found = proofs.get(key)
+    if found is not None and all(
+        found[t][0] - found[t][2] <= relative_tolerance * limits.get(t, max(found[t][2], 1e-300))
+        and (t not in limits or found[t][0] <= limits[t])
+        for t in targets
+    ):
+        return {t: (bound, pose.copy(), value) for t, (bound, pose, value) in found.items()}
+    found = _certify_output(problem, model, tolerances, targets, incumbent, limits,
+                            relative_tolerance, max_boxes)
+    if len(proofs) >= MAX_PROOFS:
+        proofs.pop(next(iter(proofs)))
+    proofs[key] = {t: (bound, pose.copy(), value) for t, (bound, pose, value) in found.items()}
+    return found
 
 
 def _certify_output(
@@ -151,7 +306,6 @@ def _certify_output(
     """Proven bounds of several components of one output, sharing one box tree."""
     from . import certify
     from .analysis import component_values
-    from .intervals import restrict_inputs
 
     rows = sorted({r for component, _ in targets for r in component.rows})
     columns = sorted({int(c) for component, _ in targets
@@ -164,9 +318,7 @@ def _certify_output(
     lower, upper = motion_box(problem)
     nominal_pose = np.array([p.value for p in problem.motion_parameters])
     weights = tolerances[columns]
-    function = _rows_function(model, rows, columns)
-    dependencies = list(proven_dependencies(problem, model, function))
-    motion = list(model.motion)
+    dependencies, enclosure = _block(problem, model, rows, columns)
     if not dependencies:
         # The rows are proven constant over the workspace: the value anywhere is the maximum
         # (inflated by a few ulps for the round-off of its evaluation).
@@ -176,31 +328,23 @@ def _certify_output(
                                            exact=True)[0, 0])
             out[(component, method)] = (value * (1 + 1e-12), nominal_pose.copy(), value)
         return out
-    restricted = restrict_inputs(function, [motion[k] for k in dependencies],
-                                 nominal_vector(problem))
-    enclosure = certify.JacobianEnclosure(restricted, len(columns))
+    assert enclosure is not None
     local = [[rows.index(r) for r in component.rows] for component, _ in targets]
-    needs_centred = any(method != "rss" for _, method in targets)
 
-    def interval_bounds(box_lower: NDArray, box_upper: NDArray) -> NDArray:
+    def interval_bounds(box_lower: NDArray, box_upper: NDArray, levels: NDArray) -> NDArray:
         bounds = np.empty((box_lower.shape[0], len(targets)))
-        centred = enclosure.centred(box_lower, box_upper) if needs_centred else None
-        natural = None
+        centred = enclosure.centred(box_lower, box_upper)
         for k, ((component, method), local_rows) in enumerate(zip(targets, local, strict=True)):
             if method == "rss":
-                if natural is None:
-                    natural = enclosure.natural(box_lower, box_upper)
-                j_lo, j_hi = natural
+                j_lo, j_hi = centred.box_lower, centred.box_upper
                 magnitude = np.maximum(np.abs(j_lo[:, local_rows]),
                                        np.abs(j_hi[:, local_rows])) * weights
                 squares = np.sum(magnitude * magnitude, axis=(1, 2)) * (1 + 1e-12)
                 bounds[:, k] = np.sqrt(squares) * (1 + 1e-12)
             elif component.is_vector:
-                assert centred is not None
-                bounds[:, k] = certify.vector_worst_case_bounds_centred(centred, weights,
-                                                                        local_rows)
+                bounds[:, k] = certify.vector_worst_case_bounds_centred(
+                    centred, weights, local_rows, enough=levels[k])
             else:
-                assert centred is not None
                 bounds[:, k] = certify.scalar_worst_case_bounds_centred(centred, weights,
                                                                         local_rows)[:, 0]
         return bounds
@@ -221,12 +365,15 @@ def _certify_output(
     best_points = np.array([incumbent[t][1][dependencies] for t in targets]).reshape(
         len(targets), len(dependencies))
     references = np.array([limits.get(t, max(incumbent[t][0], 1e-300)) for t in targets])
-    found = certify.certified_maxima(
-        interval_bounds, point_values, lower[dependencies], upper[dependencies],
-        n_objectives=len(targets), best_values=best_values, best_points=best_points,
-        relative_tolerance=relative_tolerance, reference=references, max_boxes=max_boxes,
-        max_seconds=MAX_SECONDS,
-    )
+    def search(tolerance: float, values: NDArray, points: NDArray) -> list[Any]:
+        return certify.certified_maxima(
+            interval_bounds, point_values, lower[dependencies], upper[dependencies],
+            n_objectives=len(targets), best_values=values, best_points=points,
+            relative_tolerance=tolerance, reference=references, max_boxes=max_boxes,
+            max_seconds=MAX_SECONDS, levels=True,
+        )
+
+    found = search(relative_tolerance, best_values, best_points)
     # A bound above its limit while the best value is below it: tighten towards the limit.
     retry = [k for k, t in enumerate(targets) if t in limits and found[k].converged
              and found[k].best_value <= limits[t] < found[k].bound
@@ -238,14 +385,9 @@ def _certify_output(
         tolerance = np.where([k in retry for k in range(len(targets))], 0.5 * margins,
                              relative_tolerance)
         tolerance = np.clip(tolerance, 1e-6, relative_tolerance)
-        again = certify.certified_maxima(
-            interval_bounds, point_values, lower[dependencies], upper[dependencies],
-            n_objectives=len(targets), best_values=[f.best_value for f in found],
-            best_points=np.array([f.best_point for f in found]).reshape(
-                len(targets), len(dependencies)),
-            relative_tolerance=float(tolerance.min()), reference=references,
-            max_boxes=max_boxes, max_seconds=MAX_SECONDS,
-        )
+        again = search(float(tolerance.min()), np.array([f.best_value for f in found]),
+                       np.array([f.best_point for f in found]).reshape(
+                           len(targets), len(dependencies)))
         for k in retry:
             bounds[k] = min(bounds[k], float(again[k].bound))
             if again[k].best_value > found[k].best_value:

@@ -48,6 +48,7 @@ __all__ = [
     "JacobianEnclosure",
     "certified_maxima",
     "certified_maximum",
+    "circle_grid",
     "direction_grid",
     "scalar_worst_case_bounds",
     "scalar_worst_case_bounds_centred",
@@ -64,6 +65,18 @@ _COS_MARGIN = 1e-12
 #: Working memory per chunk of the direction-grid products [float64 elements]; small enough to
 #: stay in cache (fresh large arrays are much slower to fill than reused small ones).
 _CHUNK_ELEMENTS = 150_000
+#: Directions of the half circle for flat zonotopes: covering angle pi / 48 (3.75 deg), a factor
+#: 1 / cos = 1.0021 on the in-plane part (the sphere grid's 321 directions give 1.0046).
+_CIRCLE_DIRECTIONS = 24
+#: A box's set counts as flat when its extent along the normal is at most this share of the
+#: in-plane bound: the planar bound is then at most sqrt(1 + 0.1^2) / cos = 1.0071 times the
+#: largest length on a point box (below the 1 % tolerance of the searches); otherwise the sphere
+#: grid is used too.
+_PLANAR_RATIO = 0.1
+#: Finer grids for the boxes whose bound must come closer to the maximum (covering angles
+#: pi / 384 = 0.47 deg and 1.8 deg: factors 1.00003 and 1.0005).
+_FINE_CIRCLE_DIRECTIONS = 192
+_FINE_SUBDIVISIONS = 24
 
 FloatArray = NDArray[np.float64]
 
@@ -255,6 +268,136 @@ def direction_grid(subdivisions: int = 8) -> tuple[FloatArray, float]:
     return directions, cos_theta
 
 
+@lru_cache(maxsize=8)
+def circle_grid(count: int = _CIRCLE_DIRECTIONS) -> tuple[FloatArray, FloatArray, float]:
+    """Directions of a half circle with a proven covering angle, for planar zonotopes.
+
+    The angles ``phi_k = k pi / count``, ``k = 0 .. count - 1``: every 2-D unit vector is within
+    ``pi / (2 count)`` of one of ``(cos phi_k, sin phi_k)`` or of its negative.
+
+    Returns
+    -------
+    tuple
+        ``(cos phi, sin phi, cos_theta)``: two ``(count,)`` arrays and a lower bound of the
+        cosine of the covering angle (less a ``1e-12`` margin for the rounding of the sines
+        and cosines).
+    """
+    if int(count) != count or count < 2:
+        raise ValueError(f"count must be an integer >= 2, got {count!r}")
+    phi = np.arange(int(count)) * (np.pi / int(count))
+    cos_phi, sin_phi = np.cos(phi), np.sin(phi)
+    cos_phi.setflags(write=False)
+    sin_phi.setflags(write=False)
+    return cos_phi, sin_phi, float(np.cos(np.pi / (2 * int(count)))) - _COS_MARGIN
+
+
+def _planar_frames(shape: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Per box, an orthonormal frame ``(e1, e2, normal)`` of the plane of ``shape``.
+
+    ``shape`` ``(B, 3, n)`` (finite) are the weighted generators of a box's midpoint zonotope;
+    the frame is the eigenbasis of ``shape shape^T``, the normal its direction of least extent
+    (exactly the plane's normal for a planar zonotope, such as the direction change of a line,
+    which is perpendicular to the line).
+
+    Returns
+    -------
+    tuple
+        Frames ``(B, 3, 3)`` (columns ``normal, e1, e2``) and per box ``1 / sqrt(1 - delta)``
+        ``(B,)``, with ``delta`` an upper bound of ``|F^T F - I|_2`` for the computed frame
+        ``F``, so that ``|p| <= |F^T p| / sqrt(1 - delta)`` for every vector ``p``.
+    """
+    gram = np.einsum("bcj,bdj->bcd", shape, shape)
+    _, frame = np.linalg.eigh(gram)  # columns: ascending eigenvalues
+    # |F^T F - I|_2 <= its Frobenius norm; the entries are rounded by a few eps each.
+    defect = np.einsum("bci,bcj->bij", frame, frame) - np.eye(3)
+    delta = np.sqrt(np.einsum("bij,bij->b", defect, defect)) + 64 * _EPS
+    return frame, 1.0 / np.sqrt(np.maximum(1.0 - delta, 0.5))
+
+
+def _circle_directions(frame: FloatArray, count: int) -> FloatArray:
+    """The :func:`circle_grid` directions ``cos phi e1 + sin phi e2`` of each frame, then the
+    normal: shape ``(B, count + 1, 3)``."""
+    cos_phi, sin_phi, _ = circle_grid(count)
+    e1, e2, normal = frame[:, :, 1], frame[:, :, 2], frame[:, :, 0]
+    circle = cos_phi[None, :, None] * e1[:, None, :] + sin_phi[None, :, None] * e2[:, None, :]
+    return np.concatenate([circle, normal[:, None, :]], axis=1)
+
+
+def _longest_vector_bounds(
+    support: Callable[[FloatArray, NDArray[np.intp]], FloatArray],
+    shape: FloatArray,
+    subdivisions: int,
+    enough: FloatArray | None = None,
+) -> FloatArray:
+    """Upper bounds of ``max |p|`` over symmetric convex sets from bounds of their supports.
+
+    ``support(directions, boxes)`` returns upper bounds ``(len(boxes), K)`` of the support
+    function ``H(w) = max_p w . p`` of each box's set (symmetric, so ``H(w) >= |w . p|``) for
+    directions of shape ``(1, K, 3)`` (shared) or ``(len(boxes), K, 3)`` (per box), with
+    ``|w| <= 1 + 64 eps``.
+
+    Planar first: with the frame of :func:`_planar_frames`, ``|p|^2 = ((e1, e2) . p)^2 +
+    (normal . p)^2`` (up to the frame's defect), the in-plane part is at most
+    ``max_k H(w_k) / cos(theta)`` by :func:`circle_grid` and the normal part at most
+    ``H(normal)``: ``K + 1`` directions instead of the sphere grid's 321, and as tight when the
+    set is flat.  Where the normal part exceeds ``_PLANAR_RATIO`` of the in-plane part (a fat
+    set, e.g. a point's position error), the sphere grid of :func:`direction_grid` is used as
+    well and the smaller bound kept.
+
+    A caller that gives a level ``enough`` per box (bounds at or below it all serve alike)
+    gets the finer grids only where they can matter: not where the bound is already at most
+    the level, nor where the support values found so far put the finer grid's bound above it;
+    and, where they can matter, also the fine grids (:data:`_FINE_CIRCLE_DIRECTIONS`,
+    :data:`_FINE_SUBDIVISIONS`), whose smaller covering angles let a bound come within
+    0.05 % of the maximum, for requirements met with a small margin.
+
+    The computed directions are not exactly unit vectors nor exactly in the frame: the
+    resulting relative errors, a few hundred eps of ``|p|``, are covered by the final factor
+    ``1 + 1e-12``.
+    """
+    n_box = shape.shape[0]
+    boxes = np.arange(n_box)
+    if n_box == 0:
+        return np.zeros(0)
+    frame, defect = _planar_frames(shape)
+    values = support(_circle_directions(frame, _CIRCLE_DIRECTIONS), boxes)
+    _, _, cos_circle = circle_grid(_CIRCLE_DIRECTIONS)
+    in_plane = values[:, :-1].max(axis=1)  # a lower estimate of the largest support
+    normal = values[:, -1]
+    flat = normal <= _PLANAR_RATIO * in_plane / cos_circle
+    result = np.hypot(in_plane / cos_circle, normal) * defect
+
+    def refine(which: NDArray[np.bool_], cos_next: float) -> NDArray[np.intp]:
+        if enough is not None:
+            which = which & ~(result * (1.0 + 1e-12) <= enough) & (
+                in_plane / cos_next < enough)
+        return np.flatnonzero(which)
+
+    if enough is None:
+        which = np.flatnonzero(~flat)
+    else:
+        _, _, cos_fine = circle_grid(_FINE_CIRCLE_DIRECTIONS)
+        which = refine(flat, cos_fine)
+        if which.size:
+            fine = support(_circle_directions(frame[which], _FINE_CIRCLE_DIRECTIONS), which)
+            top = fine[:, :-1].max(axis=1)
+            in_plane[which] = np.maximum(in_plane[which], top)
+            result[which] = np.minimum(result[which],
+                                       np.hypot(top / cos_fine, normal[which]) * defect[which])
+    stages = [subdivisions] if enough is None else [subdivisions, _FINE_SUBDIVISIONS]
+    for stage in stages:
+        grid, cos_theta = direction_grid(stage)
+        if enough is not None:
+            # The sphere grids wherever the bound is still above the level (the planar bound
+            # of a nearly flat set keeps up to sqrt(1 + _PLANAR_RATIO^2) of its normal part).
+            which = refine(np.ones(n_box, dtype=bool), cos_theta)
+        if which.size:
+            found = support(grid[None, :, :], which).max(axis=1)
+            in_plane[which] = np.maximum(in_plane[which], found)
+            result[which] = np.minimum(result[which], found / cos_theta)
+    return result * (1.0 + 1e-12)
+
+
 def vector_worst_case_bounds(
     J_lower: ArrayLike,
     J_upper: ArrayLike,
@@ -262,16 +405,18 @@ def vector_worst_case_bounds(
     rows3: Sequence[int] | ArrayLike,
     *,
     subdivisions: int = 8,
+    enough: ArrayLike | None = None,
 ) -> FloatArray:
     """Upper bounds of ``g(x) = max_s |sum_j s_j t_j J_j(x)|`` over each box.
 
     With the entry-wise midpoint ``Jc`` and radius ``R`` of the enclosure,
     ``|sum_j s_j t_j J_j| <= max_s |sum_j s_j t_j Jc_j| + sum_j t_j |R_j|`` (``|R_j|`` the
     length of column ``j``'s radius vector), and the first term, the largest length of the
-    midpoint zonotope, is at most ``max_{w in W} sum_j t_j |w . Jc_j| / cos(theta)`` for the
-    direction grid ``W`` of :func:`direction_grid` (the longest vector ``p`` of the zonotope has a
-    grid direction ``w`` within ``theta`` of it or of ``-p``, and the support value at ``w`` is
-    at least ``|w . p| >= |p| cos(theta)``).
+    midpoint zonotope, is bounded through its support function ``sum_j t_j |w . Jc_j|`` at a
+    few directions by :func:`_longest_vector_bounds` (the plane of the zonotope and its normal;
+    where it is not flat, also the sphere grid ``W`` of :func:`direction_grid`: the longest
+    vector ``p`` has a grid direction ``w`` within ``theta`` of it or of ``-p``, and the support
+    value at ``w`` is at least ``|w . p| >= |p| cos(theta)``).
 
     Parameters
     ----------
@@ -283,8 +428,11 @@ def vector_worst_case_bounds(
     rows3
         The three row indices of the vector component.
     subdivisions
-        Fineness of the direction grid (see :func:`direction_grid`); 8 gives a factor
+        Fineness of the sphere grid (see :func:`direction_grid`); 8 gives a factor
         ``1 / cos(theta) = 1.0046`` on the midpoint term.
+    enough
+        Optional per-box level ``(N,)`` [error unit]: where the cheap planar bound is below it,
+        the sphere grid is skipped (the bound stays proven, only perhaps less tight).
 
     Returns
     -------
@@ -313,20 +461,25 @@ def vector_worst_case_bounds(
     mid, rad = _mid_rad(lo, hi)  # rounding of the midpoint is covered by the radius
     # sum_j t_j |R_j|: 3-term norms (relative error < 3 eps) then n products and sums.
     rad_term = (np.sqrt(np.einsum("bcj,bcj->bj", rad, rad)) @ tt) * (1.0 + (n + 8) * _EPS)
-    directions, cos_theta = direction_grid(subdivisions)
-    k = directions.shape[0]
-    support = np.empty(n_box)
-    chunk = max(1, _CHUNK_ELEMENTS // (k * n))
-    for start in range(0, n_box, chunk):
-        block = mid[start : start + chunk]
-        dots = np.abs(np.matmul(directions, block))  # (B, K, n)
-        support[start : start + chunk] = np.max(dots @ tt, axis=1)
     # Rounding of the support values: the 3-term dot products err by at most
     # gamma_3 sum_c |w_c Jc_cj| <= gamma_3 |Jc_j|_1 each, the products and the n-term sum by
     # gamma_(n+1) of the exact terms; a total of (n + 4) eps sum_j t_j |Jc_j|_1 bounds both.
-    scale = np.abs(mid).sum(axis=1) @ tt
-    err = 4.0 * (n + 4) * _EPS * scale
-    total = (support + err) / cos_theta + rad_term
+    err = 4.0 * (n + 4) * _EPS * (np.abs(mid).sum(axis=1) @ tt)
+
+    def support(directions: FloatArray, boxes: NDArray[np.intp]) -> FloatArray:
+        k = directions.shape[1]
+        out = np.empty((boxes.size, k))
+        chunk = max(1, _CHUNK_ELEMENTS // (k * n))
+        for start in range(0, boxes.size, chunk):
+            sl = slice(start, start + chunk)
+            block = mid[boxes[sl]]
+            w = directions if directions.shape[0] == 1 else directions[sl]
+            out[sl] = np.abs(np.matmul(w, block)) @ tt  # (B, K)
+        return out + err[boxes][:, None]
+
+    level = None if enough is None else np.broadcast_to(
+        np.asarray(enough, dtype=np.float64), (n_box,)) - rad_term
+    total = _longest_vector_bounds(support, mid * tt, subdivisions, level) + rad_term
     result = total * (1.0 + 8 * _EPS) + np.where(_any_nonzero(lo, hi, tt), _TINY, 0.0)
     return np.where(finite, result, np.inf)
 
@@ -587,17 +740,20 @@ def vector_worst_case_bounds_centred(
     rows3: Sequence[int] | ArrayLike,
     *,
     subdivisions: int = 8,
+    enough: ArrayLike | None = None,
 ) -> FloatArray:
     """Upper bounds of ``g`` over each box by the centred form, never above the natural ones.
 
-    For a grid direction ``w`` the support value over the box,
+    For a unit direction ``w`` the support value over the box,
     ``H(w) = max_x sum_j t_j |w . J_j(x)|``, is bounded like the scalar centred form:
     ``w . J_j(x) = alpha_j + (w . g_j) (x - c) + w . e_j`` with ``alpha_j = w . a_j`` and
     ``|w . e_j| <= |w| . E_j``; terms whose sign cannot change (``|alpha_j| > L_j + |w| . E_j``,
     ``L_j = sum_i r_i |g_ji|_2``) are summed linearly and maximised at a corner, the others
     bounded by ``|alpha_j| + L_j + |w| . E_j``.  ``H`` is the support function of the convex
-    hull of the zonotopes ``Z(x)``, symmetric, so ``max_x g(x) <= max_w H(w) / cos(theta)`` as
-    in :func:`vector_worst_case_bounds`.
+    hull of the zonotopes ``Z(x)``, symmetric, and its largest length is bounded from ``H`` at
+    the directions of :func:`_longest_vector_bounds` (the plane of the box's centre zonotope,
+    its normal, and the sphere grid where the set is not flat), as in
+    :func:`vector_worst_case_bounds`.
 
     Parameters
     ----------
@@ -609,6 +765,8 @@ def vector_worst_case_bounds_centred(
         The three rows of the vector component.
     subdivisions
         Direction grid fineness (see :func:`direction_grid`).
+    enough
+        Optional per-box level ``(N,)``, as in :func:`vector_worst_case_bounds`.
 
     Returns
     -------
@@ -617,7 +775,8 @@ def vector_worst_case_bounds_centred(
     """
     tt = _tolerances(t)
     natural = vector_worst_case_bounds(
-        enclosure.box_lower, enclosure.box_upper, tt, rows3, subdivisions=subdivisions
+        enclosure.box_lower, enclosure.box_upper, tt, rows3, subdivisions=subdivisions,
+        enough=enough,
     )
     idx = _row_indices(rows3, enclosure.box_lower.shape[1])
     if idx.size != 3:
@@ -628,10 +787,7 @@ def vector_worst_case_bounds_centred(
     if n == 0:
         return natural
     a, e, gm, _, r, finite = _centred_parts(enclosure, idx, used)
-    n_box, d = r.shape
-    directions, cos_theta = direction_grid(subdivisions)
-    abs_dirs = np.abs(directions)
-    k = directions.shape[0]
+    d = r.shape[1]
     # Direction-independent parts.
     # L_j = sum_i r_i |g_ji|_2 >= |(w . g_j) (x - c)| for unit w (|w| <= 1 + eps).
     reach = np.einsum("bjd,bd->bj", np.sqrt(np.einsum("bcjd,bcjd->bjd", gm, gm)), r)
@@ -642,35 +798,46 @@ def vector_worst_case_bounds_centred(
     e_t = e @ tu  # (N, 3)
     const = alpha_err @ tu  # (N,)
     reach_t = reach * tu  # (N, n)
+    n_box = r.shape[0]
     gm_flat = gm.transpose(0, 2, 1, 3).reshape(n_box, n, 3 * d)
     # rounding of w . sum_j t_j s_j g_j: at most gamma_(n+3) sum_j t_j |g_j|_1 per variable
     v_err = (n + 6) * _EPS * np.einsum("bcjd,j,bd->b", np.abs(gm), tu, r)
-    w_row = directions[:, None, :]  # (K, 1, 3)
-    support = np.empty(n_box)
-    chunk = max(1, _CHUNK_ELEMENTS // (k * max(n, 3 * d)))
-    for start in range(0, n_box, chunk):
-        sl = slice(start, start + chunk)
-        alpha = np.matmul(directions, a[sl])  # w . a_j, (B, K, n)
-        threshold = np.matmul(abs_dirs, e[sl])  # |w| . E_j >= |w . e_j| (up to rounding)
-        threshold *= 1.0 + 8 * _EPS
-        threshold += threshold_base[sl][:, None, :]
-        abs_alpha = np.abs(alpha)
-        # 1.0 where the sign of w . J_j cannot change on the box (bool -> float once: mixed
-        # bool / float arithmetic is slow)
-        fixed = (abs_alpha > threshold).astype(np.float64)
-        weights = np.sign(alpha)
-        weights *= tu
-        weights *= fixed
-        moved = np.matmul(weights, gm_flat[sl]).reshape(-1, k, 3, d)  # sum_fixed t_j s_j g_j
-        along = np.matmul(w_row, moved)[:, :, 0, :]  # w . (...), (B, K, d)
-        corner = np.abs(along) @ r[sl][:, :, None]
-        fixed -= 1.0  # -1.0 where ambiguous
-        base = abs_alpha @ tu + e_t[sl] @ abs_dirs.T + const[sl][:, None]
-        base -= np.matmul(fixed, reach_t[sl][:, :, None])[:, :, 0]
-        corner = corner[:, :, 0]
-        total = _up_sum(base + corner, 2 * n + d + 8) + v_err[sl][:, None]
-        support[sl] = np.max(total, axis=1)
-    centred = _up_sum(support / cos_theta, 4) + np.where(
+
+    def support(directions: FloatArray, boxes: NDArray[np.intp]) -> FloatArray:
+        k = directions.shape[1]
+        out = np.empty((boxes.size, k))
+        chunk = max(1, _CHUNK_ELEMENTS // (k * max(n, 3 * d)))
+        for start in range(0, boxes.size, chunk):
+            sl = slice(start, start + chunk)
+            b = boxes[sl]
+            w = directions if directions.shape[0] == 1 else directions[sl]  # (1|B, K, 3)
+            abs_w = np.abs(w)
+            alpha = np.matmul(w, a[b])  # w . a_j, (B, K, n)
+            threshold = np.matmul(abs_w, e[b])  # |w| . E_j >= |w . e_j| (up to rounding)
+            threshold *= 1.0 + 8 * _EPS
+            threshold += threshold_base[b][:, None, :]
+            abs_alpha = np.abs(alpha)
+            # 1.0 where the sign of w . J_j cannot change on the box (bool -> float once:
+            # mixed bool / float arithmetic is slow)
+            fixed = (abs_alpha > threshold).astype(np.float64)
+            weights = np.sign(alpha)
+            weights *= tu
+            weights *= fixed
+            moved = np.matmul(weights, gm_flat[b]).reshape(-1, k, 3, d)  # sum_fixed t_j s_j g_j
+            along = np.matmul(w[:, :, None, :], moved)[:, :, 0, :]  # w . (...), (B, K, d)
+            corner = (np.abs(along) @ r[b][:, :, None])[:, :, 0]
+            fixed -= 1.0  # -1.0 where ambiguous
+            rest = np.matmul(abs_w, e_t[b][:, :, None])[:, :, 0]  # sum_j t_j |w| . E_j
+            rest += const[b][:, None]
+            base = abs_alpha @ tu + rest
+            base -= np.matmul(fixed, reach_t[b][:, :, None])[:, :, 0]
+            out[sl] = _up_sum(base + corner, 2 * n + d + 8) + v_err[b][:, None]
+        return out
+
+    shape = a * tu
+    level = None if enough is None else np.broadcast_to(
+        np.asarray(enough, dtype=np.float64), (n_box,)) * (1.0 - 16 * _EPS)
+    centred = _up_sum(_longest_vector_bounds(support, shape, subdivisions, level), 4) + np.where(
         np.any(a != 0, axis=(1, 2)) | np.any(e != 0, axis=(1, 2)) | np.any(gm != 0, axis=(1, 2, 3)),
         _TINY,
         0.0,
@@ -756,6 +923,7 @@ def certified_maxima(
     max_boxes: int = 200_000,
     batch: int = 512,
     max_seconds: float | None = None,
+    levels: bool = False,
 ) -> list[CertifiedMaximum]:
     """Proven maxima of ``K`` objectives over one box, sharing the box tree.
 
@@ -804,6 +972,11 @@ def certified_maxima(
         converged.
     batch
         Boxes split per iteration.
+    levels
+        Call ``interval_bounds(box_lower, box_upper, levels)`` with ``levels`` ``(K,)``, the
+        bound at or below which a box is retired for each objective (incumbent plus
+        tolerance; ``-inf`` before any incumbent): a bound that is cheaper but looser where it
+        is below its level serves as well (e.g. skipping a refinement).
 
     Returns
     -------
@@ -816,7 +989,7 @@ def certified_maxima(
         raise ValueError("batch and max_boxes must be positive")
     width0 = hi0 - lo0
     splittable = width0 > 0
-    state = _Search(interval_bounds, point_values, lo0, hi0, n_objectives)
+    state = _Search(interval_bounds, point_values, lo0, hi0, n_objectives, levels)
     k = state.k
     if best_values is not None:
         given = np.asarray(best_values, dtype=np.float64).reshape(k)
@@ -841,6 +1014,7 @@ def certified_maxima(
     deadline = None if max_seconds is None else time.perf_counter() + max_seconds
     while True:
         tol = tolerance(state.inc)
+        state.level = state.inc + tol
         # Discard, per objective, the boxes whose bound is within tolerance of the incumbent.
         state.retire(state.alive & (state.ub <= (state.inc + tol)[None, :]))
         active = np.flatnonzero(np.any(state.alive, axis=0))
@@ -936,8 +1110,11 @@ class _Search:
         lo0: FloatArray,
         hi0: FloatArray,
         n_objectives: int | None,
+        levels: bool = False,
     ) -> None:
         self.interval_bounds = interval_bounds
+        self.levels = levels
+        self.level: FloatArray | None = None  # (K,) retire levels, once known
         self.point_values = point_values
         self.lo0, self.hi0 = lo0, hi0
         d = lo0.size
@@ -957,7 +1134,11 @@ class _Search:
     def _call_bounds(
         self, lo: FloatArray, hi: FloatArray, k: int | None
     ) -> tuple[FloatArray, NDArray[np.int8] | None]:
-        out = self.interval_bounds(lo, hi)
+        if self.levels:
+            level = self.level if self.level is not None else np.full(int(k or 1), -np.inf)
+            out = self.interval_bounds(lo, hi, level)  # type: ignore[call-arg]
+        else:
+            out = self.interval_bounds(lo, hi)
         slopes = None
         if isinstance(out, tuple):
             out, slopes = out

@@ -173,6 +173,10 @@ class ErrorModel:
         self.kinematics_function = ca.Function("kinematics", [x], [ca.densify(ca.vertcat(*ends))])
         self._mapped: dict[tuple[str, int], Any] = {}
         self._jitted: dict[str, Any] = {}
+        #: Objects derived from the model that do not depend on the tolerances (interval
+        #: enclosures of the certification, keyed by their owner module): they serve every
+        #: problem that shares this model, e.g. the cases of a study.
+        self.derived: dict[Any, Any] = {}
 
     def _differential_transform(self, ca: Any, transforms: Sequence[Transform], argument: Any,
                                 elementary_of: Any, kind: str) -> Any:

@@ -732,7 +732,8 @@ def _check_manifest(study: Study, directory: Path) -> None:
 
 
 def _chunks(study: Study, cases: Sequence[Case], jobs: int) -> list[list[Case]]:
-    """Cases grouped by kinematics, each group cut into about 4 chunks per worker share.
+    """Cases grouped by kinematics (and within a group ordered by the values other than limits),
+    each group cut into about 4 chunks per worker share.
 
     A worker builds a group's model once whichever of its chunks it runs, so the chunks can be
     small enough to balance the load; only cases of different kinematics are kept apart.
@@ -756,7 +757,16 @@ def _chunks(study: Study, cases: Sequence[Case], jobs: int) -> list[list[Case]]:
         groups.setdefault(key, []).append(case)
     chunks: list[list[Case]] = []
     total = len(cases)
+    # Cases that differ only in their limits ask the same tolerances of the same model: kept
+    # next to each other they land in one worker, which then reuses the searches and proofs
+    # it made for the earlier ones (see tolalloc.analysis and tolalloc.certification).
+    others = [k for k in study.keys if not k.startswith("requirements.")]
+
+    def neighbours(case: Case) -> list[str]:
+        return [json.dumps(_jsonable(case.values[k]), sort_keys=True) for k in others]
+
     for group in sorted(groups.values(), key=len, reverse=True):
+        group = sorted(group, key=neighbours)
         count = min(len(group), max(1, math.ceil(4 * jobs * len(group) / total)))
         size = math.ceil(len(group) / count)
         chunks += [group[i:i + size] for i in range(0, len(group), size)]
