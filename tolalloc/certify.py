@@ -909,7 +909,7 @@ def _as_columns(values: ArrayLike, n_rows: int, k: int, what: str) -> FloatArray
 
 
 def certified_maxima(
-    interval_bounds: Callable[[FloatArray, FloatArray], object],
+    interval_bounds: Callable[..., object],
     point_values: Callable[[FloatArray], ArrayLike],
     lower: ArrayLike,
     upper: ArrayLike,
@@ -1105,7 +1105,7 @@ class _Search:
 
     def __init__(
         self,
-        interval_bounds: Callable[[FloatArray, FloatArray], object],
+        interval_bounds: Callable[..., object],
         point_values: Callable[[FloatArray], ArrayLike],
         lo0: FloatArray,
         hi0: FloatArray,
@@ -1136,7 +1136,7 @@ class _Search:
     ) -> tuple[FloatArray, NDArray[np.int8] | None]:
         if self.levels:
             level = self.level if self.level is not None else np.full(int(k or 1), -np.inf)
-            out = self.interval_bounds(lo, hi, level)  # type: ignore[call-arg]
+            out = self.interval_bounds(lo, hi, level)
         else:
             out = self.interval_bounds(lo, hi)
         slopes = None
