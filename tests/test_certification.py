@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tolalloc import certification
+from tolalloc import certification, certify
 from tolalloc.allocation import allocate
 from tolalloc.analysis import WorkspaceSearch, component_values
 from tolalloc.errormodel import error_model, motion_box, poses_to_points
@@ -49,10 +49,19 @@ def test_cached_enclosures_equal_fresh_evaluation(flagship):
     first = cached.centred(lo[:25], hi[:25])
     both = cached.centred(lo, hi)  # 25 cached, 15 new
     fresh = cached.enclosure.centred(lo, hi)
-    for name in certification.CachedEnclosure._FIELDS:
+    for name in ("box_lower", "box_upper", "radius", "smooth"):
         np.testing.assert_array_equal(getattr(both, name), getattr(fresh, name))
         np.testing.assert_array_equal(getattr(first, name), getattr(fresh, name)[:25])
     assert cached.hits >= 25
+    # The bounds from the kept parts are those of the raw enclosure, bit for bit.
+    weights = np.linspace(1e-3, 2e-3, len(columns))
+    rows3 = [0, 1, 2]
+    np.testing.assert_array_equal(
+        certify.vector_worst_case_bounds_centred(both, weights, rows3),
+        certify.vector_worst_case_bounds_centred(fresh, weights, rows3))
+    np.testing.assert_array_equal(
+        certify.scalar_worst_case_bounds_centred(both, weights, rows3, slopes=True)[1],
+        certify.scalar_worst_case_bounds_centred(fresh, weights, rows3, slopes=True)[1])
 
 
 def dense_maxima(problem, model, tolerances, lines, points_per_variable=25):

@@ -37,6 +37,7 @@ MAX_SECONDS: float | None = None
 #: Memory for the interval enclosures kept per model for later proofs (all box trees). [bytes]
 ENCLOSURE_CACHE_BYTES = 256e6
 MAX_PROOFS = 4096  #: Proofs remembered per model (see ``_reused_proof``).
+MAX_COVER_BOXES = 400_000  #: Largest cover kept per group of components (see ``_Cover``).
 
 
 @dataclass
@@ -54,13 +55,15 @@ class CachedEnclosure:
     An enclosure depends on the box and the block's function only, not on the tolerances, and
     the branch and bound always cuts a box the same way (at the middle of its widest side), so
     the proofs of later tolerance vectors (the exchange's next rounds, a study's next cases)
-    meet the same boxes again: they are evaluated once. The values returned are the very
-    arrays an evaluation gives, so the proofs do not depend on what is cached. Boxes stop
-    being added when the shared ``budget`` (a one-element list of free bytes) is used up.
+    meet the same boxes again: they are evaluated once, and kept with their
+    :class:`~tolalloc.certify.CentredParts` (midpoints and radii, also independent of the
+    tolerances). The values returned are the very arrays an evaluation gives, so the proofs do
+    not depend on what is cached. Boxes stop being added when the shared ``budget`` (a
+    one-element list of free bytes) is used up.
     """
 
-    _FIELDS = ("box_lower", "box_upper", "centre_lower", "centre_upper", "gradient_lower",
-               "gradient_upper", "radius", "smooth")
+    _FIELDS = ("box_lower", "box_upper", "radius", "smooth")
+    _PARTS = ("a", "remainder", "gm", "g_rad", "ok")
 
     def __init__(self, enclosure: Any, budget: list[float]) -> None:
         self.enclosure = enclosure
@@ -71,8 +74,14 @@ class CachedEnclosure:
         self.hits = 0
         self.misses = 0
 
+    @classmethod
+    def _columns(cls, enclosure: Any) -> dict[str, NDArray]:
+        out = {name: getattr(enclosure, name) for name in cls._FIELDS}
+        out.update({name: getattr(enclosure.parts, name) for name in cls._PARTS})
+        return out
+
     def centred(self, lower: NDArray, upper: NDArray) -> Any:
-        from .certify import CentredEnclosure
+        from .certify import CentredEnclosure, CentredParts, with_parts
 
         lower = np.ascontiguousarray(lower, dtype=np.float64)
         upper = np.ascontiguousarray(upper, dtype=np.float64)
@@ -83,31 +92,34 @@ class CachedEnclosure:
         self.misses += missing.size
         fresh = None
         if missing.size:
-            fresh = self.enclosure.centred(lower[missing], upper[missing])
-            if fresh.smooth is None:
-                fresh = CentredEnclosure(**{**fresh.__dict__,
-                                            "smooth": np.ones(missing.size, dtype=bool)})
-            per_box = sum(getattr(fresh, name)[:1].nbytes for name in self._FIELDS)
+            evaluated = self.enclosure.centred(lower[missing], upper[missing])
+            if evaluated.smooth is None:
+                evaluated = CentredEnclosure(**{**evaluated.__dict__,
+                                                "smooth": np.ones(missing.size, dtype=bool)})
+            fresh = with_parts(evaluated)
+            columns = self._columns(fresh)
+            per_box = sum(values[:1].nbytes for values in columns.values())
             room = int(min(missing.size, self.budget[0] // per_box))
             if room > 0:
-                self._append(fresh, missing[:room], keys, where, room)
+                self._append(columns, missing[:room], keys, where, room)
                 self.budget[0] -= room * per_box
-        if fresh is not None and missing.size == len(keys):
-            return fresh
+            if missing.size == len(keys):
+                return fresh
         out = {}
-        for name in self._FIELDS:
-            stored = self.store[name]
-            values = stored[np.maximum(where, 0)]
+        for name in (*self._FIELDS, *self._PARTS):
+            values = self.store[name][np.maximum(where, 0)]
             if fresh is not None:
-                values[missing] = getattr(fresh, name)
+                values[missing] = columns[name]
             out[name] = values
-        return CentredEnclosure(**out)
+        parts = CentredParts(**{name: out.pop(name) for name in self._PARTS})
+        return CentredEnclosure(out["box_lower"], out["box_upper"], None, None, None, None,
+                                out["radius"], out["smooth"], parts)
 
-    def _append(self, fresh: Any, rows: NDArray, keys: list[bytes], where: NDArray,
-                room: int) -> None:
+    def _append(self, columns: dict[str, NDArray], rows: NDArray, keys: list[bytes],
+                where: NDArray, room: int) -> None:
         first = self.size
-        for name in self._FIELDS:
-            values = getattr(fresh, name)[:room]
+        for name, values in columns.items():
+            values = values[:room]
             stored = self.store.get(name)
             if stored is None or stored.shape[0] < first + room:
                 capacity = max(2 * (first + room), 1024)
@@ -120,6 +132,74 @@ class CachedEnclosure:
             self.index[keys[row]] = first + offset
             where[row] = first + offset
         self.size = first + room
+
+
+@dataclass
+class _Cover:
+    """The boxes a proof left behind, to start the next proof of the same block from.
+
+    The boxes cover the workspace box; ``bounds`` ``(L, K)`` are proven bounds of each target
+    on each box under the tolerances ``weights`` ``(n,)``, and ``terms`` ``(L, K, n)`` give for
+    each box, target and column a bound ``h_j`` with ``M(dt) <= sum_j dt_j h_j`` for every
+    ``dt >= 0``, ``M`` the target's worst case over the box.
+
+    Carried over to other tolerances ``t'``: ``M`` is non-decreasing, positively homogeneous
+    and subadditive in the tolerances (a maximum over the box of a norm of ``J diag(t)``), so
+    for every ``lambda >= 0``, since ``t' <= lambda t + max(t' - lambda t, 0)``,
+    ``M(t') <= lambda M(t) + M(max(t' - lambda t, 0)) <= lambda bound + sum_j max(t'_j -
+    lambda t_j, 0) h_j``; the smallest over ``lambda`` in ``{0} U {t'_j / t_j}`` (where the
+    piecewise linear function of ``lambda`` can have its minimum) is taken.
+    """
+
+    lower: NDArray
+    upper: NDArray
+    bounds: NDArray
+    terms: NDArray
+    weights: NDArray
+    #: Boxes the last proof afresh of the block took: a warm start with more boxes to search
+    #: again than this is not worth it.
+    fresh_boxes: int = 0
+
+    @classmethod
+    def build(cls, enclosure: CachedEnclosure, local: Sequence[Sequence[int]],
+              targets: Sequence[tuple[Component, str]], weights: NDArray, lower: NDArray,
+              upper: NDArray, bounds: NDArray, *, fresh_boxes: int) -> _Cover:
+        centred = enclosure.centred(lower, upper)
+        magnitude = np.maximum(np.abs(centred.box_lower), np.abs(centred.box_upper))
+        terms = np.empty((lower.shape[0], len(targets), weights.size))
+        for k, ((component, method), rows) in enumerate(zip(targets, local, strict=True)):
+            if method != "rss" and not component.is_vector:
+                terms[:, k] = magnitude[:, rows[0]]
+            else:  # a column's length bounds its share of a vector or of a root sum square
+                terms[:, k] = np.sqrt(np.sum(magnitude[:, rows] ** 2, axis=1)) * (1 + 1e-12)
+        terms = np.where(np.isnan(terms), np.inf, terms)
+        return cls(lower, upper, bounds, terms, weights.copy(), fresh_boxes)
+
+    def carried(self, weights: NDArray) -> NDArray:
+        """Proven bounds ``(L, K)`` under other tolerances ``weights``."""
+        eps = float(np.finfo(np.float64).eps)
+        n = weights.size
+        ratios = np.divide(weights, self.weights, out=np.zeros(n), where=self.weights > 0)
+        lambdas = np.unique(np.concatenate([[0.0], ratios[self.weights > 0]]))
+        excess = np.maximum(weights[None, :] - lambdas[:, None] * self.weights[None, :], 0.0)
+        with np.errstate(invalid="ignore"):  # inf terms times a zero excess
+            increments = np.einsum("lkj,mj->lkm", self.terms, excess)
+        increments = np.where(np.isnan(increments), np.inf, increments)
+        total = self.bounds[:, :, None] * lambdas[None, None, :] + increments
+        return np.min(total, axis=2) * (1 + (n + 6) * eps) + 1e-300
+
+    def subset(self, keep: NDArray, bounds: NDArray, weights: NDArray) -> _Cover:
+        """The boxes ``keep`` with their bounds under ``weights``."""
+        return _Cover(self.lower[keep], self.upper[keep], bounds, self.terms[keep],
+                      weights.copy(), self.fresh_boxes)
+
+    def join(self, other: _Cover) -> _Cover:
+        """Both covers' boxes (bounds under the same tolerances)."""
+        return _Cover(np.concatenate([self.lower, other.lower]),
+                      np.concatenate([self.upper, other.upper]),
+                      np.concatenate([self.bounds, other.bounds]),
+                      np.concatenate([self.terms, other.terms]), other.weights,
+                      other.fresh_boxes)
 
 
 def _rows_function(model: ErrorModel, rows: Sequence[int], columns: Sequence[int]) -> Any:
@@ -365,29 +445,81 @@ def _certify_output(
     best_points = np.array([incumbent[t][1][dependencies] for t in targets]).reshape(
         len(targets), len(dependencies))
     references = np.array([limits.get(t, max(incumbent[t][0], 1e-300)) for t in targets])
-    def search(tolerance: float, values: NDArray, points: NDArray) -> list[Any]:
-        return certify.certified_maxima(
-            interval_bounds, point_values, lower[dependencies], upper[dependencies],
-            n_objectives=len(targets), best_values=values, best_points=points,
-            relative_tolerance=tolerance, reference=references, max_boxes=max_boxes,
-            max_seconds=MAX_SECONDS, levels=True,
-        )
+    cover_key = ("cover", *_block_key(problem, rows, columns),
+                 tuple((c.output, c.name, m) for c, m in targets))
 
-    found = search(relative_tolerance, best_values, best_points)
-    # A bound above its limit while the best value is below it: tighten towards the limit.
+    def search(tolerances: NDArray, values: NDArray, points: NDArray, *,
+               keep: bool = True) -> list[Any]:
+        """Branch and bound to ``tolerances`` (per target, absolute) above ``values``.
+
+        Warm-started from the cover left by the last proof of this block (see :class:`_Cover`)
+        when that looks cheaper than starting afresh: its boxes whose bounds, carried over to
+        these weights, are below their level need no new interval evaluation; only the others
+        are searched again. ``keep``: leave this search's cover for the next proof (not for
+        the tighter searches towards a limit, whose fine boxes would only slow the next one).
+        """
+        stored: _Cover | None = model.derived.get(cover_key)
+        levels = values + tolerances
+        start = pruned = kept = None
+        if stored is not None:
+            carried = stored.carried(weights)
+            done = np.all(carried <= levels[None, :], axis=1)
+            if np.all(done):
+                if keep:
+                    model.derived[cover_key] = stored.subset(done, carried, weights)
+                bound = np.maximum(carried.max(axis=0), values)
+                return [certify.CertifiedMaximum(
+                    bound=float(bound[k]), best_value=float(values[k]),
+                    best_point=points[k].copy(), boxes=0,
+                    converged=bool(bound[k] - values[k] <= tolerances[k]),
+                    tolerance=float(tolerances[k])) for k in range(len(targets))]
+            if np.count_nonzero(~done) < stored.fresh_boxes:
+                kept = stored.subset(done, carried[done], weights)
+                start = (stored.lower[~done], stored.upper[~done])
+                pruned = np.max(carried[done], axis=0, initial=-np.inf)
+
+        def run(start: Any, pruned: Any) -> tuple[list[Any], list[Any]]:
+            record: list[tuple[NDArray, NDArray, NDArray]] = []
+            result = certify.certified_maxima(
+                interval_bounds, point_values, lower[dependencies], upper[dependencies],
+                n_objectives=len(targets), best_values=values, best_points=points,
+                relative_tolerance=1.0, reference=tolerances, max_boxes=max_boxes,
+                max_seconds=MAX_SECONDS, levels=True, start=start, pruned=pruned,
+                record=record)
+            return result, record
+
+        result, record = run(start, pruned)
+        fresh = start is None
+        if not fresh and not all(r.converged for r in result):
+            # The warm start spent the budget: the proof afresh is what the user is owed.
+            result, record = run(None, None)
+            fresh, kept = True, None
+        if keep and record:
+            new = _Cover.build(enclosure, local, targets, weights,
+                               *(np.concatenate([r[i] for r in record]) for i in range(3)),
+                               fresh_boxes=result[0].boxes if fresh else
+                               stored.fresh_boxes if stored is not None else 0)
+            cover = new if kept is None else kept.join(new)
+            if cover.lower.shape[0] <= MAX_COVER_BOXES:
+                model.derived[cover_key] = cover
+            else:
+                model.derived.pop(cover_key, None)
+        return result
+
+    found = search(relative_tolerance * references, best_values, best_points)
+    # A bound above its limit while the best value is below it: search again until the bound
+    # is below the limit (every box whose bound is below the limit is retired).
     retry = [k for k, t in enumerate(targets) if t in limits and found[k].converged
              and found[k].best_value <= limits[t] < found[k].bound
              and (limits[t] - found[k].best_value) / limits[t] > 1e-6]
     bounds = [float(f.bound) for f in found]
     if retry:
-        margins = np.array([(limits[targets[k]] - found[k].best_value) / limits[targets[k]]
-                            for k in range(len(targets))])
-        tolerance = np.where([k in retry for k in range(len(targets))], 0.5 * margins,
-                             relative_tolerance)
-        tolerance = np.clip(tolerance, 1e-6, relative_tolerance)
-        again = search(float(tolerance.min()), np.array([f.best_value for f in found]),
+        tolerance = relative_tolerance * references
+        for k in retry:
+            tolerance[k] = (limits[targets[k]] - found[k].best_value) * (1 - 1e-6)
+        again = search(tolerance, np.array([f.best_value for f in found]),
                        np.array([f.best_point for f in found]).reshape(
-                           len(targets), len(dependencies)))
+                           len(targets), len(dependencies)), keep=False)
         for k in retry:
             bounds[k] = min(bounds[k], float(again[k].bound))
             if again[k].best_value > found[k].best_value:

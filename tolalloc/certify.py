@@ -44,6 +44,7 @@ from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
     "CentredEnclosure",
+    "CentredParts",
     "CertifiedMaximum",
     "JacobianEnclosure",
     "certified_maxima",
@@ -54,6 +55,7 @@ __all__ = [
     "scalar_worst_case_bounds_centred",
     "vector_worst_case_bounds",
     "vector_worst_case_bounds_centred",
+    "with_parts",
 ]
 
 _EPS = float(np.finfo(np.float64).eps)
@@ -318,9 +320,9 @@ def _circle_directions(frame: FloatArray, count: int) -> FloatArray:
     """The :func:`circle_grid` directions ``cos phi e1 + sin phi e2`` of each frame, then the
     normal: shape ``(B, count + 1, 3)``."""
     cos_phi, sin_phi, _ = circle_grid(count)
-    e1, e2, normal = frame[:, :, 1], frame[:, :, 2], frame[:, :, 0]
-    circle = cos_phi[None, :, None] * e1[:, None, :] + sin_phi[None, :, None] * e2[:, None, :]
-    return np.concatenate([circle, normal[:, None, :]], axis=1)
+    weights = np.stack([cos_phi, sin_phi], axis=1)  # (K, 2)
+    circle = np.matmul(weights, np.swapaxes(frame[:, :, 1:3], 1, 2))  # (B, K, 3)
+    return np.concatenate([circle, frame[:, None, :, 0]], axis=1)
 
 
 def _longest_vector_bounds(
@@ -508,16 +510,52 @@ class CentredEnclosure:
         derivative can jump inside the box, see
         :meth:`tolalloc.intervals.IntervalFunction.with_smoothness`); None means everywhere.
         Elsewhere the centred bounds are the natural ones.
+    parts
+        Optional :class:`CentredParts` of every entry, computed once (:func:`with_parts`);
+        the centre and gradient enclosures may then be None.
     """
 
     box_lower: FloatArray
     box_upper: FloatArray
-    centre_lower: FloatArray
-    centre_upper: FloatArray
-    gradient_lower: FloatArray
-    gradient_upper: FloatArray
+    centre_lower: FloatArray | None
+    centre_upper: FloatArray | None
+    gradient_lower: FloatArray | None
+    gradient_upper: FloatArray | None
     radius: FloatArray
     smooth: NDArray[np.bool_] | None = None
+    parts: CentredParts | None = None
+
+
+@dataclass(frozen=True)
+class CentredParts:
+    """What the centred bounds use of an enclosure, for every entry of ``J``.
+
+    ``J(x) in a + gm (x - c) + [-E, E]`` entry-wise on each box (mean value theorem); ``ok``
+    ``(N, R, n)`` marks the entries whose centre and gradient enclosures are finite (the
+    others are set to 0 here and make their boxes fall back to the natural bounds).
+    """
+
+    a: FloatArray  #: (N, R, n) centre midpoints.
+    remainder: FloatArray  #: (N, R, n) ``E``.
+    gm: FloatArray  #: (N, R, n, d) gradient midpoints.
+    g_rad: FloatArray  #: (N, R, n, d) gradient radii.
+    ok: NDArray[np.bool_]  #: (N, R, n)
+
+
+def with_parts(enc: CentredEnclosure) -> CentredEnclosure:
+    """The enclosure with its :class:`CentredParts` (and without the raw centre and gradient
+    enclosures): for enclosures that serve many bounds, e.g. kept in a cache."""
+    assert enc.centre_lower is not None and enc.centre_upper is not None
+    assert enc.gradient_lower is not None and enc.gradient_upper is not None
+    ok = (np.isfinite(enc.centre_lower) & np.isfinite(enc.centre_upper)
+          & np.all(np.isfinite(enc.gradient_lower) & np.isfinite(enc.gradient_upper), axis=-1))
+    a, a_rad = _mid_rad(np.where(ok, enc.centre_lower, 0.0), np.where(ok, enc.centre_upper, 0.0))
+    gm, g_rad = _mid_rad(np.where(ok[..., None], enc.gradient_lower, 0.0),
+                         np.where(ok[..., None], enc.gradient_upper, 0.0))
+    r = np.asarray(enc.radius, dtype=np.float64)
+    remainder = _up_sum(_up_sum(np.einsum("brjd,bd->brj", g_rad, r), r.shape[1]) + a_rad, 1)
+    return CentredEnclosure(enc.box_lower, enc.box_upper, None, None, None, None, enc.radius,
+                            enc.smooth, CentredParts(a, remainder, gm, g_rad, ok))
 
 
 def _mid_rad(lo: FloatArray, hi: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -617,6 +655,10 @@ def _centred_parts(
     enc: CentredEnclosure, idx: NDArray[np.intp], used: NDArray[np.bool_]
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, NDArray[np.bool_]]:
     """Midpoints ``a``, remainders ``E`` (entry-wise), gradient midpoints and radii."""
+    if enc.parts is not None:
+        return _selected_parts(enc, idx, used)
+    assert enc.centre_lower is not None and enc.centre_upper is not None
+    assert enc.gradient_lower is not None and enc.gradient_upper is not None
     c_lo = enc.centre_lower[:, idx][:, :, used]
     c_hi = enc.centre_upper[:, idx][:, :, used]
     g_lo = enc.gradient_lower[:, idx][:, :, used]
@@ -635,6 +677,31 @@ def _centred_parts(
     remainder = _up_sum(np.einsum("brjd,bd->brj", g_rad, r), d) + a_rad
     remainder = _up_sum(remainder, 1)
     return a, remainder, gm, g_rad, r, finite
+
+
+def _selected_parts(
+    enc: CentredEnclosure, idx: NDArray[np.intp], used: NDArray[np.bool_]
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, NDArray[np.bool_]]:
+    """:func:`_centred_parts` from the precomputed :class:`CentredParts` (the same numbers:
+    every operation is entry-wise)."""
+    parts = enc.parts
+    assert parts is not None
+    every = bool(np.all(used))
+
+    def pick(x: NDArray) -> NDArray:
+        x = x[:, idx]
+        return x if every else x[:, :, used]
+
+    finite = np.all(pick(parts.ok), axis=(1, 2))
+    if enc.smooth is not None:
+        finite &= np.asarray(enc.smooth, dtype=bool)
+    a, e, gm, g_rad = pick(parts.a), pick(parts.remainder), pick(parts.gm), pick(parts.g_rad)
+    if not np.all(finite):
+        f3 = finite[:, None, None]
+        a, e = np.where(f3, a, 0.0), np.where(f3, e, 0.0)
+        gm, g_rad = np.where(f3[..., None], gm, 0.0), np.where(f3[..., None], g_rad, 0.0)
+    r = np.asarray(enc.radius, dtype=np.float64)
+    return a, e, gm, g_rad, r, finite
 
 
 @overload
@@ -774,10 +841,6 @@ def vector_worst_case_bounds_centred(
         ``min(natural, centred)`` bounds [error unit], shape ``(N,)``.
     """
     tt = _tolerances(t)
-    natural = vector_worst_case_bounds(
-        enclosure.box_lower, enclosure.box_upper, tt, rows3, subdivisions=subdivisions,
-        enough=enough,
-    )
     idx = _row_indices(rows3, enclosure.box_lower.shape[1])
     if idx.size != 3:
         raise ValueError(f"rows3 must hold three row indices, got {idx.tolist()}")
@@ -785,7 +848,7 @@ def vector_worst_case_bounds_centred(
     tu = tt[used]
     n = tu.size
     if n == 0:
-        return natural
+        return vector_worst_case_bounds(enclosure.box_lower, enclosure.box_upper, tt, rows3)
     a, e, gm, _, r, finite = _centred_parts(enclosure, idx, used)
     d = r.shape[1]
     # Direction-independent parts.
@@ -843,7 +906,16 @@ def vector_worst_case_bounds_centred(
         0.0,
     )
     centred = np.where(finite, centred, np.inf)
-    return np.minimum(natural, centred)
+    # The natural bound is rarely the smaller one (on large boxes): it is computed where it
+    # can matter, where the centred bound is above the level (or not finite).
+    need = ~(centred <= level) if level is not None else np.ones(n_box, dtype=bool)
+    if np.any(need):
+        which = np.flatnonzero(need)
+        natural = vector_worst_case_bounds(
+            enclosure.box_lower[which], enclosure.box_upper[which], tt, rows3,
+            subdivisions=subdivisions, enough=None if level is None else level[which])
+        centred[which] = np.minimum(centred[which], natural)
+    return centred
 
 
 # --- branch and bound ----------------------------------------------------------------------------
@@ -924,6 +996,9 @@ def certified_maxima(
     batch: int = 512,
     max_seconds: float | None = None,
     levels: bool = False,
+    start: tuple[ArrayLike, ArrayLike] | None = None,
+    pruned: ArrayLike | None = None,
+    record: list[tuple[FloatArray, FloatArray, FloatArray]] | None = None,
 ) -> list[CertifiedMaximum]:
     """Proven maxima of ``K`` objectives over one box, sharing the box tree.
 
@@ -977,6 +1052,15 @@ def certified_maxima(
         bound at or below which a box is retired for each objective (incumbent plus
         tolerance; ``-inf`` before any incumbent): a bound that is cheaper but looser where it
         is below its level serves as well (e.g. skipping a refinement).
+    start, pruned
+        Warm start: boxes ``(lower (M, d), upper (M, d))`` to search instead of the whole
+        box, and ``(K,)`` a proven bound of each objective over the rest of the box (e.g. the
+        caller's bounds of the leaves of an earlier partition); the results then hold for the
+        whole box.
+    record
+        If a list is given, ``(lower, upper, bounds (M, K))`` of the boxes the search leaves
+        behind (retired, dropped or still open) are appended to it: with the rest of the box
+        they cover the box, and each bound holds on its box.
 
     Returns
     -------
@@ -989,7 +1073,10 @@ def certified_maxima(
         raise ValueError("batch and max_boxes must be positive")
     width0 = hi0 - lo0
     splittable = width0 > 0
-    state = _Search(interval_bounds, point_values, lo0, hi0, n_objectives, levels)
+    state = _Search(interval_bounds, point_values, lo0, hi0, n_objectives, levels, start,
+                    record)
+    if pruned is not None:
+        state.pruned = np.maximum(state.pruned, np.asarray(pruned, dtype=np.float64))
     k = state.k
     if best_values is not None:
         given = np.asarray(best_values, dtype=np.float64).reshape(k)
@@ -1082,6 +1169,7 @@ def certified_maxima(
     tol = tolerance(state.inc)
     remaining = np.max(np.where(state.alive, state.ub, -np.inf), axis=0, initial=-np.inf)
     bound = np.maximum(np.maximum(state.pruned, remaining), state.inc)
+    state.record_boxes(state.lo, state.hi, state.ub)
     return [
         CertifiedMaximum(
             bound=float(bound[i]),
@@ -1111,15 +1199,23 @@ class _Search:
         hi0: FloatArray,
         n_objectives: int | None,
         levels: bool = False,
+        start: tuple[ArrayLike, ArrayLike] | None = None,
+        record: list[tuple[FloatArray, FloatArray, FloatArray]] | None = None,
     ) -> None:
         self.interval_bounds = interval_bounds
+        self.record = record
         self.levels = levels
         self.level: FloatArray | None = None  # (K,) retire levels, once known
         self.point_values = point_values
         self.lo0, self.hi0 = lo0, hi0
         d = lo0.size
         self.processed = 0
-        first = self._call_bounds(lo0[None, :], hi0[None, :], n_objectives)
+        if start is None:
+            start_lo, start_hi = lo0[None, :], hi0[None, :]
+        else:
+            start_lo = np.asarray(start[0], dtype=np.float64).reshape(-1, d)
+            start_hi = np.asarray(start[1], dtype=np.float64).reshape(-1, d)
+        first = self._call_bounds(start_lo, start_hi, n_objectives)
         self.k = first[0].shape[1]
         k = self.k
         self.lo = np.empty((0, d))
@@ -1129,7 +1225,8 @@ class _Search:
         self.pruned = np.full(k, -np.inf)
         self.inc = np.full(k, -np.inf)
         self.inc_point = np.tile(0.5 * lo0 + 0.5 * hi0, (k, 1))
-        self.add(lo0[None, :], hi0[None, :], np.full((1, k), np.inf), np.ones((1, k), bool), first)
+        m = start_lo.shape[0]
+        self.add(start_lo, start_hi, np.full((m, k), np.inf), np.ones((m, k), bool), first)
 
     def _call_bounds(
         self, lo: FloatArray, hi: FloatArray, k: int | None
@@ -1164,6 +1261,7 @@ class _Search:
             return
         keep = np.any(self.alive, axis=1)
         if not np.all(keep):
+            self.record_boxes(self.lo[~keep], self.hi[~keep], self.ub[~keep])
             self.lo, self.hi = self.lo[keep], self.hi[keep]
             self.ub, self.alive = self.ub[keep], self.alive[keep]
 
@@ -1191,7 +1289,7 @@ class _Search:
             ub, slopes = bounded if bounded is not None else self._call_bounds(lo, hi, self.k)
             bounded = None
             ub = np.minimum(ub, parent_ub)  # a parent's bound also holds on its children
-            self._raise_incumbents(lo, hi)
+            self._raise_incumbents(lo, hi, ub)
             if slopes is None:
                 self._store(lo, hi, ub, alive)
                 return
@@ -1216,13 +1314,27 @@ class _Search:
         self, lo: FloatArray, hi: FloatArray, ub: FloatArray, alive: NDArray[np.bool_]
     ) -> None:
         keep = np.any(alive, axis=1)
+        if not np.all(keep):
+            self.record_boxes(lo[~keep], hi[~keep], ub[~keep])
         if np.any(keep):
             self.lo = np.concatenate([self.lo, lo[keep]])
             self.hi = np.concatenate([self.hi, hi[keep]])
             self.ub = np.concatenate([self.ub, ub[keep]])
             self.alive = np.concatenate([self.alive, alive[keep]])
 
-    def _raise_incumbents(self, lo: FloatArray, hi: FloatArray) -> None:
+    def record_boxes(self, lo: FloatArray, hi: FloatArray, ub: FloatArray) -> None:
+        """Keep boxes that leave the search with their bounds, for the caller's record."""
+        if self.record is not None and lo.shape[0]:
+            self.record.append((lo.copy(), hi.copy(), ub.copy()))
+
+    def _raise_incumbents(self, lo: FloatArray, hi: FloatArray, ub: FloatArray) -> None:
+        # A box whose bounds are all within tolerance of the incumbents is retired at once:
+        # its midpoint could not raise an incumbent by more than the tolerance.
+        if self.level is not None:
+            worth = np.any(ub > self.level[None, :], axis=1)
+            lo, hi = lo[worth], hi[worth]
+            if lo.shape[0] == 0:
+                return
         mids = np.clip(0.5 * lo + 0.5 * hi, lo, hi)
         values = _as_columns(self.point_values(mids), mids.shape[0], self.k, "point_values")
         values = np.where(np.isnan(values), -np.inf, values)
