@@ -14,8 +14,17 @@ box, with the mean-value (centred) form where the functions are smooth. A motion
 left out of a component's partition only when the interval enclosure of the derivative of the
 component's rows with respect to it is exactly zero over the whole box (a proof that the
 component does not depend on it). The search stops when the bound is within 1 % of the limit
-(of the value, without a limit) above the best value found, or earlier when the bound is below
-the limit; a box budget keeps it finite, and the bound is proven whatever the budget.
+(of the value, without a limit) above the best value found; a bound then above the limit while
+the best value is below it is searched further, until it is below the limit. A box budget keeps
+it finite, and the bound is proven whatever the budget.
+
+What is shared
+--------------
+Work that does not depend on the tolerances is kept on the error model for later proofs (the
+exchange's next rounds, a study's next cases): the interval enclosures box by box
+(:class:`CachedEnclosure`), the cover of boxes the last proof of a block left behind with bounds
+that carry over to other tolerances (:class:`_Cover`), and the proofs themselves
+(:func:`_reused_proof`). None of it changes what is proven.
 """
 
 from __future__ import annotations
@@ -37,6 +46,10 @@ MAX_SECONDS: float | None = None
 #: Memory for the interval enclosures kept per model for later proofs (all box trees). [bytes]
 ENCLOSURE_CACHE_BYTES = 256e6
 MAX_PROOFS = 4096  #: Proofs remembered per model (see ``_reused_proof``).
+#: A worst case closer than this (relative) to its limit is not searched further for a bound
+#: below the limit: the finest direction grid leaves 3e-5 above the maximum of a flat set (a
+#: line's angle), so such a search would only spend the box budget.
+MIN_MARGIN = 4e-5
 MAX_COVER_BOXES = 400_000  #: Largest cover kept per group of components (see ``_Cover``).
 
 
@@ -65,19 +78,24 @@ class CachedEnclosure:
     _FIELDS = ("box_lower", "box_upper", "radius", "smooth")
     _PARTS = ("a", "remainder", "gm", "g_rad", "ok")
 
-    def __init__(self, enclosure: Any, budget: list[float]) -> None:
+    def __init__(self, enclosure: Any, budget: list[float],
+                 vector_rows: Sequence[tuple[int, ...]] = ()) -> None:
         self.enclosure = enclosure
         self.budget = budget
+        self.vector_rows = [tuple(rows) for rows in vector_rows]
         self.index: dict[bytes, int] = {}
         self.store: dict[str, NDArray] = {}
         self.size = 0
         self.hits = 0
         self.misses = 0
 
-    @classmethod
-    def _columns(cls, enclosure: Any) -> dict[str, NDArray]:
-        out = {name: getattr(enclosure, name) for name in cls._FIELDS}
-        out.update({name: getattr(enclosure.parts, name) for name in cls._PARTS})
+    def _columns(self, enclosure: Any) -> dict[str, NDArray]:
+        out = {name: getattr(enclosure, name) for name in self._FIELDS}
+        out.update({name: getattr(enclosure.parts, name) for name in self._PARTS})
+        for k, rows in enumerate(self.vector_rows):
+            for part, values in zip(("frame", "defect", "circle"), enclosure.parts.frames[rows],
+                                    strict=True):
+                out[f"{part}{k}"] = values
         return out
 
     def centred(self, lower: NDArray, upper: NDArray) -> Any:
@@ -85,7 +103,8 @@ class CachedEnclosure:
 
         lower = np.ascontiguousarray(lower, dtype=np.float64)
         upper = np.ascontiguousarray(upper, dtype=np.float64)
-        keys = [a.tobytes() + b.tobytes() for a, b in zip(lower, upper, strict=True)]
+        both = np.ascontiguousarray(np.concatenate([lower, upper], axis=1))
+        keys = both.view(np.dtype((np.void, both.shape[1] * 8))).ravel().tolist()
         where = np.array([self.index.get(k, -1) for k in keys], dtype=np.intp)
         missing = np.flatnonzero(where < 0)
         self.hits += len(keys) - missing.size
@@ -96,7 +115,7 @@ class CachedEnclosure:
             if evaluated.smooth is None:
                 evaluated = CentredEnclosure(**{**evaluated.__dict__,
                                                 "smooth": np.ones(missing.size, dtype=bool)})
-            fresh = with_parts(evaluated)
+            fresh = with_parts(evaluated, self.vector_rows)
             columns = self._columns(fresh)
             per_box = sum(values[:1].nbytes for values in columns.values())
             room = int(min(missing.size, self.budget[0] // per_box))
@@ -106,12 +125,14 @@ class CachedEnclosure:
             if missing.size == len(keys):
                 return fresh
         out = {}
-        for name in (*self._FIELDS, *self._PARTS):
+        for name in self.store:
             values = self.store[name][np.maximum(where, 0)]
             if fresh is not None:
                 values[missing] = columns[name]
             out[name] = values
-        parts = CentredParts(**{name: out.pop(name) for name in self._PARTS})
+        frames = {rows: (out[f"frame{k}"], out[f"defect{k}"], out[f"circle{k}"])
+                  for k, rows in enumerate(self.vector_rows)}
+        parts = CentredParts(**{name: out.pop(name) for name in self._PARTS}, frames=frames)
         return CentredEnclosure(out["box_lower"], out["box_upper"], None, None, None, None,
                                 out["radius"], out["smooth"], parts)
 
@@ -272,8 +293,11 @@ def _block(
             # One memory budget for all the blocks of the model.
             budget = model.derived.setdefault(("certification", "budget"),
                                               [ENCLOSURE_CACHE_BYTES])
+            # The vector components inside the block (their planar frames are kept too).
+            vector_rows = [tuple(rows.index(r) for r in c.rows) for c in model.components
+                           if c.is_vector and set(c.rows) <= set(rows)]
             enclosure = CachedEnclosure(certify.JacobianEnclosure(restricted, len(columns)),
-                                        budget)
+                                        budget, vector_rows)
         cached = model.derived[key] = (dependencies, enclosure)
     return cached
 
@@ -511,7 +535,7 @@ def _certify_output(
     # is below the limit (every box whose bound is below the limit is retired).
     retry = [k for k, t in enumerate(targets) if t in limits and found[k].converged
              and found[k].best_value <= limits[t] < found[k].bound
-             and (limits[t] - found[k].best_value) / limits[t] > 1e-6]
+             and (limits[t] - found[k].best_value) / limits[t] > MIN_MARGIN]
     bounds = [float(f.bound) for f in found]
     if retry:
         tolerance = relative_tolerance * references

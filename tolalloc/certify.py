@@ -35,7 +35,7 @@ point error is covered by an explicit relative inflation that exceeds the standa
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Literal, overload
 
@@ -325,11 +325,24 @@ def _circle_directions(frame: FloatArray, count: int) -> FloatArray:
     return np.concatenate([circle, frame[:, None, :, 0]], axis=1)
 
 
+#: Planar frames of boxes: the frames ``(N, 3, 3)``, their defect factors ``(N,)`` and the
+#: half-circle directions with the normal ``(N, K + 1, 3)`` (see :func:`planar_frames`).
+Frames = tuple[FloatArray, FloatArray, FloatArray]
+
+
+def planar_frames(shape: FloatArray) -> Frames:
+    """:data:`Frames` of the sets with generators ``shape`` ``(N, 3, n)``: any frame gives a
+    valid bound, the plane of a flat set a tight one."""
+    frame, defect = _planar_frames(shape)
+    return frame, defect, _circle_directions(frame, _CIRCLE_DIRECTIONS)
+
+
 def _longest_vector_bounds(
     support: Callable[[FloatArray, NDArray[np.intp]], FloatArray],
     shape: FloatArray,
     subdivisions: int,
     enough: FloatArray | None = None,
+    frames: Frames | None = None,
 ) -> FloatArray:
     """Upper bounds of ``max |p|`` over symmetric convex sets from bounds of their supports.
 
@@ -361,8 +374,8 @@ def _longest_vector_bounds(
     boxes = np.arange(n_box)
     if n_box == 0:
         return np.zeros(0)
-    frame, defect = _planar_frames(shape)
-    values = support(_circle_directions(frame, _CIRCLE_DIRECTIONS), boxes)
+    frame, defect, circle = planar_frames(shape) if frames is None else frames
+    values = support(circle, boxes)
     _, _, cos_circle = circle_grid(_CIRCLE_DIRECTIONS)
     in_plane = values[:, :-1].max(axis=1)  # a lower estimate of the largest support
     normal = values[:, -1]
@@ -408,6 +421,7 @@ def vector_worst_case_bounds(
     *,
     subdivisions: int = 8,
     enough: ArrayLike | None = None,
+    frames: Frames | None = None,
 ) -> FloatArray:
     """Upper bounds of ``g(x) = max_s |sum_j s_j t_j J_j(x)|`` over each box.
 
@@ -435,6 +449,8 @@ def vector_worst_case_bounds(
     enough
         Optional per-box level ``(N,)`` [error unit]: where the cheap planar bound is below it,
         the sphere grid is skipped (the bound stays proven, only perhaps less tight).
+    frames
+        Optional planar :data:`Frames` of the boxes (default: from the midpoint zonotopes).
 
     Returns
     -------
@@ -481,7 +497,7 @@ def vector_worst_case_bounds(
 
     level = None if enough is None else np.broadcast_to(
         np.asarray(enough, dtype=np.float64), (n_box,)) - rad_term
-    total = _longest_vector_bounds(support, mid * tt, subdivisions, level) + rad_term
+    total = _longest_vector_bounds(support, mid * tt, subdivisions, level, frames) + rad_term
     result = total * (1.0 + 8 * _EPS) + np.where(_any_nonzero(lo, hi, tt), _TINY, 0.0)
     return np.where(finite, result, np.inf)
 
@@ -540,11 +556,17 @@ class CentredParts:
     gm: FloatArray  #: (N, R, n, d) gradient midpoints.
     g_rad: FloatArray  #: (N, R, n, d) gradient radii.
     ok: NDArray[np.bool_]  #: (N, R, n)
+    #: Planar :data:`Frames` of the vector components' rows (three row indices each), from the
+    #: centre midpoints with unit columns (a flat set's plane does not depend on the weights).
+    frames: dict[tuple[int, ...], Frames] = field(default_factory=dict)
 
 
-def with_parts(enc: CentredEnclosure) -> CentredEnclosure:
+def with_parts(
+    enc: CentredEnclosure, vector_rows: Sequence[tuple[int, ...]] = ()
+) -> CentredEnclosure:
     """The enclosure with its :class:`CentredParts` (and without the raw centre and gradient
-    enclosures): for enclosures that serve many bounds, e.g. kept in a cache."""
+    enclosures): for enclosures that serve many bounds, e.g. kept in a cache; with the planar
+    frames of the vector components whose rows are ``vector_rows``."""
     assert enc.centre_lower is not None and enc.centre_upper is not None
     assert enc.gradient_lower is not None and enc.gradient_upper is not None
     ok = (np.isfinite(enc.centre_lower) & np.isfinite(enc.centre_upper)
@@ -554,8 +576,14 @@ def with_parts(enc: CentredEnclosure) -> CentredEnclosure:
                          np.where(ok[..., None], enc.gradient_upper, 0.0))
     r = np.asarray(enc.radius, dtype=np.float64)
     remainder = _up_sum(_up_sum(np.einsum("brjd,bd->brj", g_rad, r), r.shape[1]) + a_rad, 1)
+    frames = {}
+    for rows3 in vector_rows:
+        columns = a[:, list(rows3)]
+        length = np.sqrt(np.einsum("bcj,bcj->bj", columns, columns))
+        frames[tuple(rows3)] = planar_frames(
+            columns / np.where(length > 0, length, 1.0)[:, None, :])
     return CentredEnclosure(enc.box_lower, enc.box_upper, None, None, None, None, enc.radius,
-                            enc.smooth, CentredParts(a, remainder, gm, g_rad, ok))
+                            enc.smooth, CentredParts(a, remainder, gm, g_rad, ok, frames))
 
 
 def _mid_rad(lo: FloatArray, hi: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -687,9 +715,10 @@ def _selected_parts(
     parts = enc.parts
     assert parts is not None
     every = bool(np.all(used))
+    all_rows = idx.size == parts.a.shape[1] and bool(np.all(idx == np.arange(idx.size)))
 
     def pick(x: NDArray) -> NDArray:
-        x = x[:, idx]
+        x = x if all_rows else x[:, idx]  # no copy when every row is taken
         return x if every else x[:, :, used]
 
     finite = np.all(pick(parts.ok), axis=(1, 2))
@@ -850,6 +879,8 @@ def vector_worst_case_bounds_centred(
     if n == 0:
         return vector_worst_case_bounds(enclosure.box_lower, enclosure.box_upper, tt, rows3)
     a, e, gm, _, r, finite = _centred_parts(enclosure, idx, used)
+    frames = None if enclosure.parts is None else enclosure.parts.frames.get(
+        tuple(int(i) for i in idx))
     d = r.shape[1]
     # Direction-independent parts.
     # L_j = sum_i r_i |g_ji|_2 >= |(w . g_j) (x - c)| for unit w (|w| <= 1 + eps).
@@ -900,7 +931,8 @@ def vector_worst_case_bounds_centred(
     shape = a * tu
     level = None if enough is None else np.broadcast_to(
         np.asarray(enough, dtype=np.float64), (n_box,)) * (1.0 - 16 * _EPS)
-    centred = _up_sum(_longest_vector_bounds(support, shape, subdivisions, level), 4) + np.where(
+    centred = _up_sum(_longest_vector_bounds(support, shape, subdivisions, level, frames),
+                      4) + np.where(
         np.any(a != 0, axis=(1, 2)) | np.any(e != 0, axis=(1, 2)) | np.any(gm != 0, axis=(1, 2, 3)),
         _TINY,
         0.0,
@@ -913,7 +945,9 @@ def vector_worst_case_bounds_centred(
         which = np.flatnonzero(need)
         natural = vector_worst_case_bounds(
             enclosure.box_lower[which], enclosure.box_upper[which], tt, rows3,
-            subdivisions=subdivisions, enough=None if level is None else level[which])
+            subdivisions=subdivisions, enough=None if level is None else level[which],
+            frames=None if frames is None else (frames[0][which], frames[1][which],
+                                                frames[2][which]))
         centred[which] = np.minimum(centred[which], natural)
     return centred
 

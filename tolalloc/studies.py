@@ -769,7 +769,20 @@ def _chunks(study: Study, cases: Sequence[Case], jobs: int) -> list[list[Case]]:
         group = sorted(group, key=neighbours)
         count = min(len(group), max(1, math.ceil(4 * jobs * len(group) / total)))
         size = math.ceil(len(group) / count)
-        chunks += [group[i:i + size] for i in range(0, len(group), size)]
+        # Runs of neighbours stay whole when they are no larger than twice a chunk, and
+        # smaller runs are packed together up to a chunk.
+        runs = [list(run) for _, run in itertools.groupby(group, key=neighbours)]
+        current: list[Case] = []
+        for run in runs:
+            if len(run) > 2 * size:
+                chunks += [run[i:i + size] for i in range(0, len(run), size)]
+                continue
+            if current and len(current) + len(run) > size:
+                chunks.append(current)
+                current = []
+            current += run
+        if current:
+            chunks.append(current)
     return chunks
 
 
