@@ -104,7 +104,8 @@ class CachedEnclosure:
         lower = np.ascontiguousarray(lower, dtype=np.float64)
         upper = np.ascontiguousarray(upper, dtype=np.float64)
         both = np.ascontiguousarray(np.concatenate([lower, upper], axis=1))
-        keys: list[bytes] = both.view(np.dtype((np.void, both.shape[1] * 8))).ravel().tolist()
+        keys: list[bytes] = both.view(  # one bytes object a box
+            np.dtype((np.void, both.shape[1] * 8))).ravel().tolist()  # type: ignore[assignment]
         where = np.array([self.index.get(k, -1) for k in keys], dtype=np.intp)
         missing = np.flatnonzero(where < 0)
         self.hits += len(keys) - missing.size
