@@ -400,3 +400,20 @@ def test_certify_setting_must_be_a_boolean(tmp_path):
     result = CliRunner().invoke(app, ["study", str(path)])
     assert result.exit_code == 2, result.output
     assert "study.certify" in result.output
+
+
+@pytest.mark.parametrize("jobs", [1, 2, 3, 8])
+def test_chunks_hold_every_case_once_with_neighbours_together(tmp_path, jobs):
+    """Cases that differ only in a limit run next to each other (one worker then reuses its
+    searches and proofs), every case exactly once, whatever the number of workers."""
+    from tolalloc.studies import _chunks
+
+    spans = [20, 24, 28, 32, 36, 40]
+    limits = [0.05 + 0.01 * i for i in range(10)]
+    study = load_study(write_study(tmp_path, limits=limits, spans=spans))
+    chunks = _chunks(study, study.cases(), jobs)
+    ids = [case.id for chunk in chunks for case in chunk]
+    assert sorted(ids) == sorted(case.id for case in study.cases()) and len(set(ids)) == len(ids)
+    order = [case.values[SPAN_KEY] for chunk in chunks for case in chunk]
+    runs = [span for k, span in enumerate(order) if k == 0 or order[k - 1] != span]
+    assert len(runs) == len(spans)  # each span's cases are contiguous

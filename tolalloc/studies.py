@@ -783,6 +783,11 @@ def _chunks(study: Study, cases: Sequence[Case], jobs: int) -> list[list[Case]]:
             current += run
         if current:
             chunks.append(current)
+    # The last chunks halved, so that the workers finish at about the same time.
+    if len(chunks) > jobs:
+        tail = [part for chunk in chunks[-jobs:]
+                for part in (chunk[:len(chunk) // 2], chunk[len(chunk) // 2:]) if part]
+        chunks = chunks[:-jobs] + tail
     return chunks
 
 
