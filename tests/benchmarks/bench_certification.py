@@ -56,6 +56,22 @@ class Clock:
         self.cpu = time.process_time() - self.cpu
 
 
+def forget(model) -> None:
+    """Drop everything the certification keeps on the model between proofs, except the
+    compiled interval functions: the enclosures box by box, the covers and the proofs."""
+    from tolalloc import certification
+
+    for key, value in list(model.derived.items()):
+        if key[0] == "cover" or key == ("certification", "proofs"):
+            del model.derived[key]
+        elif key == ("certification", "budget"):
+            value[0] = certification.ENCLOSURE_CACHE_BYTES
+        elif key[0] == "certification" and isinstance(value, tuple) and value[1] is not None:
+            value[1].index.clear()
+            value[1].store.clear()
+            value[1].size = 0
+
+
 def sampled_maxima(problem, model, tolerances, lines, dependencies, grid: int):
     """Grid of `grid` per dependent variable + pattern search; value of every line."""
     lower, upper = motion_box(problem)
@@ -155,21 +171,34 @@ def main() -> None:
     for line in template:
         line.bound = None
 
-    # Cold run (compiles the interval functions), then the timed runs on fresh copies.
+    # Cold run (compiles the interval functions), then the timed runs on fresh copies, each
+    # with nothing kept from the runs before (enclosures, covers, proofs: forget()).
     with Clock() as cold:
         certify_results(problem, model, tolerances, copy.deepcopy(template))
     walls, cpus, lines = [], [], None
     for _ in range(arguments.repeat):
+        forget(model)
         lines = copy.deepcopy(template)
         with Clock() as clock:
             violations = certify_results(problem, model, tolerances, lines)
         walls.append(clock.wall)
         cpus.append(clock.cpu)
+    # What a later proof of other tolerances costs with what the first one left (a study's
+    # next case, the exchange's next round): two joint classes coarser, two lengths finer.
+    changed = tolerances.copy()
+    changed[[2, 7]] *= 1.5
+    changed[[0, 4]] *= 0.7
+    with Clock() as shared:
+        certify_results(problem, model, changed, copy.deepcopy(template))
+    forget(model)
+    with Clock() as alone:
+        certify_results(problem, model, changed, copy.deepcopy(template))
     assert lines is not None
     certify_wall, certify_cpu = statistics.median(walls), statistics.median(cpus)
     per_output = {}
     for output in dict.fromkeys(line.component.output for line in template):
         subset = copy.deepcopy([line for line in template if line.component.output == output])
+        forget(model)
         with Clock() as clock:
             certify_results(problem, model, tolerances, subset)
         per_output[output] = clock
@@ -188,6 +217,8 @@ def main() -> None:
     print(f"  violations       {len(violations)}")
     print(f"certify_results    {certify_wall:.3f} s wall, {certify_cpu:.3f} s cpu (median of "
           f"{len(walls)}: " + ", ".join(f"{w:.3f}" for w in walls) + f"); cold {cold.wall:.3f} s")
+    print(f"  other tolerances {shared.wall:.3f} s wall after the proof above (what it left: "
+          f"enclosures, cover), {alone.wall:.3f} s alone")
     print("  per output       " + ", ".join(
         f"{name} {c.wall:.3f} s ({c.cpu:.3f} cpu)" for name, c in per_output.items()))
 
