@@ -21,6 +21,7 @@ from .errormodel import (
     motion_box,
     nominal_vector,
     poses_to_points,
+    remember,
 )
 from .errors import ProblemError
 from .problem import Problem
@@ -352,9 +353,7 @@ class WorkspaceSearch:
                                      problem.workspace.grid)
                 self._grid[g] = (points, model.jacobian(self._points(points, columns)))
         if cache_bytes > 0:
-            if len(grids) >= _KEPT_GRIDS:
-                grids.pop(next(iter(grids)))
-            grids[grid_key] = self._grid
+            remember(grids, grid_key, self._grid, _KEPT_GRIDS)
 
     def _points(self, sub_poses: NDArray, columns: Sequence[int]) -> NDArray:
         full = np.repeat(self.nominal_pose[None, :], sub_poses.shape[0], axis=0)
@@ -386,9 +385,7 @@ class WorkspaceSearch:
         found = memo.get(key)
         if found is None:
             found = self._maxima(tolerances, refine)
-            if len(memo) >= _KEPT_MAXIMA:
-                memo.pop(next(iter(memo)))
-            memo[key] = found
+            remember(memo, key, found, _KEPT_MAXIMA)
         return WorkspaceMaxima(found.values.copy(), found.poses.copy())
 
     def _maxima(self, tolerances: NDArray, refine: bool) -> WorkspaceMaxima:

@@ -36,7 +36,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .errormodel import Component, ErrorModel, motion_box, nominal_vector, poses_to_points
+from .errormodel import (
+    Component,
+    ErrorModel,
+    motion_box,
+    nominal_vector,
+    poses_to_points,
+    remember,
+)
 from .problem import Problem
 
 RELATIVE_TOLERANCE = 0.01  #: Bound within 1 % (of the limit, else of the value) of the best.
@@ -392,9 +399,8 @@ def _reused_proof(
         return {t: (bound, pose.copy(), value) for t, (bound, pose, value) in found.items()}
     found = _certify_output(problem, model, tolerances, targets, incumbent, limits,
                             relative_tolerance, max_boxes)
-    if len(proofs) >= MAX_PROOFS:
-        proofs.pop(next(iter(proofs)))
-    proofs[key] = {t: (bound, pose.copy(), value) for t, (bound, pose, value) in found.items()}
+    remember(proofs, key, {t: (bound, pose.copy(), value)
+                           for t, (bound, pose, value) in found.items()}, MAX_PROOFS)
     return found
 
 

@@ -426,6 +426,14 @@ def poses_to_points(problem: Problem, poses: NDArray[np.float64]) -> NDArray[np.
     return points
 
 
+def remember(table: dict[Any, Any], key: Any, value: Any, limit: int) -> None:
+    """``table[key] = value``, dropping the oldest entry when ``table`` holds ``limit``: the
+    results kept in :attr:`ErrorModel.derived` stay bounded in a long study."""
+    if key not in table and len(table) >= limit:
+        table.pop(next(iter(table)))
+    table[key] = value
+
+
 _MODELS: dict[tuple[Any, ...], ErrorModel] = {}
 
 
