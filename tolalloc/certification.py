@@ -57,7 +57,7 @@ MAX_PROOFS = 4096  #: Proofs remembered per model (see ``_reused_proof``).
 #: below the limit: the finest direction grid leaves 3e-5 above the maximum of a flat set (a
 #: line's angle), so such a search would only spend the box budget.
 MIN_MARGIN = 4e-5
-MAX_COVER_BOXES = 400_000  #: Largest cover kept per group of components (see ``_Cover``).
+MAX_COVER_BYTES = 64e6  #: Largest cover kept per group of components (see ``_Cover``). [bytes]
 
 
 @dataclass
@@ -96,6 +96,13 @@ class CachedEnclosure:
         self.hits = 0
         self.misses = 0
 
+    def _lookup(self, lower: NDArray, upper: NDArray) -> tuple[list[bytes], NDArray]:
+        """The boxes' keys (one bytes object each) and their rows in the store (-1: not kept)."""
+        both = np.ascontiguousarray(np.concatenate([lower, upper], axis=1), dtype=np.float64)
+        keys: list[bytes] = both.view(
+            np.dtype((np.void, both.shape[1] * 8))).ravel().tolist()  # type: ignore[assignment]
+        return keys, np.array([self.index.get(k, -1) for k in keys], dtype=np.intp)
+
     def _columns(self, enclosure: Any) -> dict[str, NDArray]:
         out = {name: getattr(enclosure, name) for name in self._FIELDS}
         out.update({name: getattr(enclosure.parts, name) for name in self._PARTS})
@@ -110,10 +117,7 @@ class CachedEnclosure:
 
         lower = np.ascontiguousarray(lower, dtype=np.float64)
         upper = np.ascontiguousarray(upper, dtype=np.float64)
-        both = np.ascontiguousarray(np.concatenate([lower, upper], axis=1))
-        keys: list[bytes] = both.view(  # one bytes object a box
-            np.dtype((np.void, both.shape[1] * 8))).ravel().tolist()  # type: ignore[assignment]
-        where = np.array([self.index.get(k, -1) for k in keys], dtype=np.intp)
+        keys, where = self._lookup(lower, upper)
         missing = np.flatnonzero(where < 0)
         self.hits += len(keys) - missing.size
         self.misses += missing.size
@@ -143,6 +147,22 @@ class CachedEnclosure:
         parts = CentredParts(**{name: out.pop(name) for name in self._PARTS}, frames=frames)
         return CentredEnclosure(out["box_lower"], out["box_upper"], None, None, None, None,
                                 out["radius"], out["smooth"], parts)
+
+    def natural(self, lower: NDArray, upper: NDArray, chunk: int = 4096) -> tuple[NDArray, NDArray]:
+        """Natural enclosures ``(N, R, n)`` of the boxes: kept ones from the store, the
+        others evaluated (without the gradient), ``chunk`` boxes at a time."""
+        _, where = self._lookup(lower, upper)
+        shape = (lower.shape[0], self.enclosure.n_rows, self.enclosure.n_tol)
+        box_lower, box_upper = np.empty(shape), np.empty(shape)
+        kept = where >= 0
+        if np.any(kept):
+            box_lower[kept] = self.store["box_lower"][where[kept]]
+            box_upper[kept] = self.store["box_upper"][where[kept]]
+        missing = np.flatnonzero(~kept)
+        for start in range(0, missing.size, chunk):
+            rows = missing[start:start + chunk]
+            box_lower[rows], box_upper[rows] = self.enclosure.natural(lower[rows], upper[rows])
+        return box_lower, box_upper
 
     def _append(self, columns: dict[str, NDArray], rows: NDArray, keys: list[bytes],
                 where: NDArray, room: int) -> None:
@@ -189,12 +209,17 @@ class _Cover:
     #: again than this is not worth it.
     fresh_boxes: int = 0
 
+    @property
+    def nbytes(self) -> int:
+        return int(self.lower.nbytes + self.upper.nbytes + self.bounds.nbytes
+                   + self.terms.nbytes)
+
     @classmethod
     def build(cls, enclosure: CachedEnclosure, local: Sequence[Sequence[int]],
               targets: Sequence[tuple[Component, str]], weights: NDArray, lower: NDArray,
               upper: NDArray, bounds: NDArray, *, fresh_boxes: int) -> _Cover:
-        centred = enclosure.centred(lower, upper)
-        magnitude = np.maximum(np.abs(centred.box_lower), np.abs(centred.box_upper))
+        box_lower, box_upper = enclosure.natural(lower, upper)
+        magnitude = np.maximum(np.abs(box_lower), np.abs(box_upper))
         terms = np.empty((lower.shape[0], len(targets), weights.size))
         for k, ((component, method), rows) in enumerate(zip(targets, local, strict=True)):
             if method != "rss" and not component.is_vector:
@@ -531,7 +556,7 @@ def _certify_output(
                                fresh_boxes=result[0].boxes if fresh else
                                stored.fresh_boxes if stored is not None else 0)
             cover = new if kept is None else kept.join(new)
-            if cover.lower.shape[0] <= MAX_COVER_BOXES:
+            if cover.nbytes <= MAX_COVER_BYTES:
                 model.derived[cover_key] = cover
             else:
                 model.derived.pop(cover_key, None)
