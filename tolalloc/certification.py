@@ -24,7 +24,7 @@ Work that does not depend on the tolerances is kept on the error model for later
 exchange's next rounds, a study's next cases): the interval enclosures box by box
 (:class:`CachedEnclosure`), the cover of boxes the last proof of a block left behind with bounds
 that carry over to other tolerances (:class:`_Cover`), and the proofs themselves
-(:func:`_reused_proof`). None of it changes what is proven.
+(:func:`_reusable`). None of it changes what is proven.
 """
 
 from __future__ import annotations
@@ -52,7 +52,7 @@ MAX_BOXES = 60_000  #: Box budget per group of components.
 MAX_SECONDS: float | None = None
 #: Memory for the interval enclosures kept per model for later proofs (all box trees). [bytes]
 ENCLOSURE_CACHE_BYTES = 256e6
-MAX_PROOFS = 4096  #: Proofs remembered per model (see ``_reused_proof``).
+MAX_PROOFS = 4096  #: Proofs remembered per model (see ``_reusable``).
 #: A worst case closer than this (relative) to its limit is not searched further for a bound
 #: below the limit: the finest direction grid leaves 3e-5 above the maximum of a flat set (a
 #: line's angle), so such a search would only spend the box budget.
@@ -374,8 +374,15 @@ def certify_results(
             if r.limit is not None:
                 key = (r.component, r.method)
                 limits[key] = min(limits.get(key, np.inf), r.limit)
-        found = _reused_proof(problem, model, tolerances, targets, incumbent, limits,
-                              relative_tolerance, max_boxes)
+        proofs: dict[Any, Any] = model.derived.setdefault(("certification", "proofs"), {})
+        key = _proof_key(problem, tolerances, targets, incumbent, relative_tolerance, max_boxes)
+        if _reusable(proofs.get(key), limits, relative_tolerance):
+            found = {t: (b, pose.copy(), v) for t, (b, pose, v) in proofs[key].items()}
+        else:
+            found = _certify_output(problem, model, tolerances, targets, incumbent, limits,
+                                    relative_tolerance, max_boxes)
+            remember(proofs, key, {t: (b, pose.copy(), v) for t, (b, pose, v) in found.items()},
+                     MAX_PROOFS)
         for r in lines:
             bound, best_pose, best_value = found[(r.component, r.method)]
             r.bound = bound
@@ -390,43 +397,37 @@ def certify_results(
     return violations
 
 
-def _reused_proof(
+def _proof_key(
     problem: Problem,
-    model: ErrorModel,
     tolerances: NDArray,
     targets: Sequence[tuple[Component, str]],
     incumbent: dict[tuple[Component, str], tuple[float, NDArray]],
-    limits: dict[tuple[Component, str], float],
     relative_tolerance: float,
     max_boxes: int,
-) -> dict[tuple[Component, str], tuple[float, NDArray, float]]:
-    """:func:`_certify_output`, or an earlier proof of the same tolerances when it serves.
-
-    A proof depends on the tolerances, the block (nominal values, workspace box), the
-    incumbents from the search and, through its stopping rule only, on the limits. An earlier
-    proof of the same inputs (the exchange's next round, another case of a study with the same
-    tolerances and another limit) is reused when it meets the stopping rule under the present
-    limits (its bound within ``relative_tolerance`` of the limit above the best value) and
-    proves every limit; otherwise the proof is made again.
-    """
+) -> tuple[Any, ...]:
+    """What a proof depends on besides the model and the limits: the tolerances, the block
+    (nominal values, workspace box), the incumbents from the search and the stopping rule."""
     lower, upper = motion_box(problem)
-    key = ("proof", tuple((c.output, c.name, m) for c, m in targets), tolerances.tobytes(),
-           nominal_vector(problem).tobytes(), lower.tobytes(), upper.tobytes(),
-           tuple((incumbent[t][0], incumbent[t][1].tobytes()) for t in targets),
-           relative_tolerance, max_boxes)
-    proofs: dict[Any, Any] = model.derived.setdefault(("certification", "proofs"), {})
-    found = proofs.get(key)
-    if found is not None and all(
-        found[t][0] - found[t][2] <= relative_tolerance * limits.get(t, max(found[t][2], 1e-300))
-        and (t not in limits or found[t][0] <= limits[t])
-        for t in targets
-    ):
-        return {t: (bound, pose.copy(), value) for t, (bound, pose, value) in found.items()}
-    found = _certify_output(problem, model, tolerances, targets, incumbent, limits,
-                            relative_tolerance, max_boxes)
-    remember(proofs, key, {t: (bound, pose.copy(), value)
-                           for t, (bound, pose, value) in found.items()}, MAX_PROOFS)
-    return found
+    return ("proof", tuple((c.output, c.name, m) for c, m in targets), tolerances.tobytes(),
+            nominal_vector(problem).tobytes(), lower.tobytes(), upper.tobytes(),
+            tuple((incumbent[t][0], incumbent[t][1].tobytes()) for t in targets),
+            relative_tolerance, max_boxes)
+
+
+def _reusable(
+    found: dict[tuple[Component, str], tuple[float, NDArray, float]] | None,
+    limits: dict[tuple[Component, str], float],
+    relative_tolerance: float,
+) -> bool:
+    """Whether an earlier proof of the same inputs (the exchange's next round, another case of
+    a study with the same tolerances and another limit) serves under the present limits: it
+    meets the stopping rule (its bound within ``relative_tolerance`` of the limit above the
+    best value) and proves every limit."""
+    return found is not None and all(
+        bound - value <= relative_tolerance * limits.get(t, max(value, 1e-300))
+        and (t not in limits or bound <= limits[t])
+        for t, (bound, _, value) in found.items()
+    )
 
 
 def _certify_output(

@@ -43,6 +43,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from clock import Clock
 
 from tolalloc.allocation import RequirementOracle, allocate, requirement_component
 from tolalloc.analysis import search_dependencies, workspace_maxima
@@ -56,18 +57,6 @@ ROOT = Path(__file__).resolve().parents[2]
 RATIO_TARGET = 20.0
 FLAGSHIP_TARGET = 0.5  # [s]
 ARM_TARGET = 20.0  # [s]
-
-
-class Clock:
-    """Wall (perf_counter) and cpu (process_time) seconds of a block."""
-
-    def __enter__(self) -> Clock:
-        self.wall, self.cpu = time.perf_counter(), time.process_time()
-        return self
-
-    def __exit__(self, *_: object) -> None:
-        self.wall = time.perf_counter() - self.wall
-        self.cpu = time.process_time() - self.cpu
 
 
 def repeated(function, repeat: int):

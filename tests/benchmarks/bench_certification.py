@@ -29,10 +29,10 @@ import argparse
 import copy
 import os
 import statistics
-import time
 from pathlib import Path
 
 import numpy as np
+from clock import Clock
 
 from tolalloc.allocation import allocate
 from tolalloc.analysis import component_values, search_dependencies
@@ -44,16 +44,6 @@ from tolalloc.workspace import grid_points, maximise_on_box
 ROOT = Path(__file__).resolve().parents[2]
 TARGET = 5.0  # [s]
 WITHIN = 0.01
-
-
-class Clock:
-    def __enter__(self) -> Clock:
-        self.wall, self.cpu = time.perf_counter(), time.process_time()
-        return self
-
-    def __exit__(self, *_: object) -> None:
-        self.wall = time.perf_counter() - self.wall
-        self.cpu = time.process_time() - self.cpu
 
 
 def forget(model) -> None:
