@@ -38,6 +38,7 @@ from tolalloc.certify import (
     scalar_worst_case_bounds_centred,
     vector_worst_case_bounds,
     vector_worst_case_bounds_centred,
+    with_parts,
 )
 from tolalloc.intervals import IntervalFunction
 
@@ -303,11 +304,13 @@ def test_vector_bound_is_at_least_the_exact_zonotope_maximum(n, planar, repeat, 
         assert np.all(box_bound >= zonotope_brute_force(inside * t))
 
 
+@pytest.mark.parametrize("second_order", [False, True])
 @pytest.mark.parametrize("mechanism", [planar_arm, rotation_chain])
-def test_centred_bounds_are_sound_and_tighter_on_small_boxes(mechanism: Callable) -> None:
+def test_centred_bounds_are_sound_and_tighter_on_small_boxes(mechanism: Callable,
+                                                             second_order: bool) -> None:
     fun, t = mechanism()
     d = fun.numel_in(0)
-    enclosure = JacobianEnclosure(fun, t.size)
+    enclosure = JacobianEnclosure(fun, t.size, second_order=second_order)
     rng = np.random.default_rng(11)
     centre = rng.uniform(-np.pi, np.pi, (40, d))
     half = rng.uniform(0.0, 0.05, (40, d))
@@ -329,6 +332,50 @@ def test_centred_bounds_are_sound_and_tighter_on_small_boxes(mechanism: Callable
     # the centred excess over the sampled maximum is well below the natural one
     assert np.median((sc_cen - sc_true) / (sc_nat - sc_true)) < 0.5
     assert np.median((vec_cen - vec_true) / (vec_nat - vec_true)) < 0.7
+
+
+@pytest.mark.parametrize("mechanism", [planar_arm, rotation_chain])
+def test_second_order_remainder_encloses_the_jacobian_and_shrinks_like_r_squared(
+    mechanism: Callable,
+) -> None:
+    """Entry by entry, ``J(x)`` sampled by casadi lies in ``a + gm (x - c) +- E`` of the
+    second-order parts (Taylor with the Lagrange remainder), on small and on large boxes; on
+    small boxes ``E`` is at most about half the first-order ``E`` (mean value form with the
+    natural gradient enclosure), and halving the box divides the Taylor remainder by about 4
+    (it is ``1/2 sum |H| r_i r_k``, the Hessian enclosure nearly constant on small boxes)."""
+    fun, t = mechanism()
+    d = fun.numel_in(0)
+    first = JacobianEnclosure(fun, t.size)
+    second = JacobianEnclosure(fun, t.size, second_order=True)
+    rng = np.random.default_rng(5)
+    centre = rng.uniform(-np.pi, np.pi, (30, d))
+    for scale in (0.5, 0.02):
+        half = rng.uniform(0.2, 1.0, (30, d)) * scale
+        lo, hi = centre - half, centre + half
+        parts = with_parts(second.centred(lo, hi)).parts
+        assert parts is not None
+        x = lo[:, None, :] + rng.uniform(size=(30, 200, d)) * (hi - lo)[:, None, :]
+        jac = jacobian_at(fun, t.size, x.reshape(-1, d)).reshape(30, 200, -1, t.size)
+        linear = parts.a[:, None] + np.einsum("brjd,bsd->bsrj", parts.gm,
+                                              x - centre[:, None, :])
+        excess = np.abs(jac - linear) - parts.remainder[:, None]
+        assert np.all(excess[np.broadcast_to(parts.ok[:, None], excess.shape)] <= 0)
+        # the gradient bound |dJ/dq(x) - gm| <= g_rad is the one the slopes rely on
+        assert np.all(parts.g_rad >= 0)
+    small = with_parts(second.centred(lo, hi)).parts
+    small_first = with_parts(first.centred(lo, hi)).parts
+    assert small is not None and small_first is not None
+    nonzero = small_first.remainder > 1e-12
+    # With an exact gradient enclosure the first-order E is about |H| r^2 and the Taylor one
+    # 1/2 |H| r^2: a ratio of 1/2 up to O(r) terms, lower where the natural gradient
+    # enclosure overestimates (chains of rotations).
+    assert np.median(small.remainder[nonzero] / small_first.remainder[nonzero]) < 0.6
+    taylor = second.centred(lo, hi).taylor_remainder
+    centre_half = centre - half / 2, centre + half / 2
+    taylor_half = second.centred(*centre_half).taylor_remainder
+    assert taylor is not None and taylor_half is not None
+    big = taylor > 1e-9
+    assert 3.0 < np.median(taylor[big] / taylor_half[big]) < 5.0
 
 
 @settings(max_examples=40, deadline=None)
@@ -366,13 +413,15 @@ def test_centred_bounds_of_an_affine_jacobian_cover_every_corner(n, d, zeros, se
     assert vector_worst_case_bounds_centred(enclosure, t, [0, 1, 2])[0] >= vector_true
 
 
+@pytest.mark.parametrize("second_order", [False, True])
 @pytest.mark.parametrize("mechanism", [planar_arm, rotation_chain])
-def test_proven_slopes_agree_with_sampled_differences(mechanism: Callable) -> None:
+def test_proven_slopes_agree_with_sampled_differences(mechanism: Callable,
+                                                      second_order: bool) -> None:
     """Where a slope sign is proven, moving along that variable inside the box changes the
     sampled objective (casadi) in that direction."""
     fun, t = mechanism()
     d = fun.numel_in(0)
-    enclosure = JacobianEnclosure(fun, t.size)
+    enclosure = JacobianEnclosure(fun, t.size, second_order=second_order)
     rng = np.random.default_rng(2)
     centre = rng.uniform(-np.pi, np.pi, (200, d))
     half = rng.uniform(0.0, 0.1, (200, d))

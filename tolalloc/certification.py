@@ -57,6 +57,11 @@ MAX_PROOFS = 4096  #: Proofs remembered per model (see ``_reusable``).
 #: below the limit: the finest direction grid leaves 3e-5 above the maximum of a flat set (a
 #: line's angle), so such a search would only spend the box budget.
 MIN_MARGIN = 4e-5
+#: Blocks of at most this many motion variables get the second-order (Taylor) remainder: its
+#: Hessian has ``d (d + 1) / 2`` blocks, which beyond 4 variables cost more per box than the
+#: tighter bounds save (the flagship's 4-variable axis proof: 9.4k boxes instead of 29.5k; the
+#: six-joint arm's 6-variable proofs, limited by the box budget, only got slower).
+SECOND_ORDER_MAX_VARIABLES = 4
 MAX_COVER_BYTES = 64e6  #: Largest cover kept per group of components (see ``_Cover``). [bytes]
 
 
@@ -329,8 +334,11 @@ def _block(
             # The vector components inside the block (their planar frames are kept too).
             vector_rows = [tuple(rows.index(r) for r in c.rows) for c in model.components
                            if c.is_vector and set(c.rows) <= set(rows)]
-            enclosure = CachedEnclosure(certify.JacobianEnclosure(restricted, len(columns)),
-                                        budget, vector_rows)
+            enclosure = CachedEnclosure(
+                certify.JacobianEnclosure(
+                    restricted, len(columns),
+                    second_order=len(dependencies) <= SECOND_ORDER_MAX_VARIABLES),
+                budget, vector_rows)
         cached = model.derived[key] = (dependencies, enclosure)
     return cached
 

@@ -529,6 +529,13 @@ class CentredEnclosure:
     parts
         Optional :class:`CentredParts` of every entry, computed once (:func:`with_parts`);
         the centre and gradient enclosures may then be None.
+    centre_gradient_lower, centre_gradient_upper
+        Optional enclosure of ``dJ/dq`` at each box centre, ``(N, R, n, d)`` (second order).
+    taylor_remainder
+        Optional ``(N, R, n)``: ``1/2 sum_ik max|d2J/dq_i dq_k| r_i r_k`` over each box, the
+        Lagrange remainder of the second-order Taylor form (``inf`` where the Hessian
+        enclosure is not finite); given with the centre gradients, on boxes where the
+        smoothness check covered the Hessian's operations too.
     """
 
     box_lower: FloatArray
@@ -540,21 +547,25 @@ class CentredEnclosure:
     radius: FloatArray
     smooth: NDArray[np.bool_] | None = None
     parts: CentredParts | None = None
+    centre_gradient_lower: FloatArray | None = None
+    centre_gradient_upper: FloatArray | None = None
+    taylor_remainder: FloatArray | None = None
 
 
 @dataclass(frozen=True)
 class CentredParts:
     """What the centred bounds use of an enclosure, for every entry of ``J``.
 
-    ``J(x) in a + gm (x - c) + [-E, E]`` entry-wise on each box (mean value theorem); ``ok``
-    ``(N, R, n)`` marks the entries whose centre and gradient enclosures are finite (the
-    others are set to 0 here and make their boxes fall back to the natural bounds).
+    ``J(x) in a + gm (x - c) + [-E, E]`` and ``|dJ/dq(x) - gm| <= g_rad`` entry-wise on each
+    box; ``ok`` ``(N, R, n)`` marks the entries whose centre and gradient enclosures are
+    finite (the others are set to 0 here and make their boxes fall back to the natural
+    bounds).  See :func:`with_parts` for the two forms ``E`` is the smaller of.
     """
 
     a: FloatArray  #: (N, R, n) centre midpoints.
     remainder: FloatArray  #: (N, R, n) ``E``.
-    gm: FloatArray  #: (N, R, n, d) gradient midpoints.
-    g_rad: FloatArray  #: (N, R, n, d) gradient radii.
+    gm: FloatArray  #: (N, R, n, d) linear coefficients (gradient midpoints, or at the centre).
+    g_rad: FloatArray  #: (N, R, n, d) bounds of ``|dJ/dq - gm|`` over the box.
     ok: NDArray[np.bool_]  #: (N, R, n)
     #: Planar :data:`Frames` of the vector components' rows (three row indices each), from the
     #: centre midpoints with unit columns (a flat set's plane does not depend on the weights).
@@ -566,16 +577,50 @@ def with_parts(
 ) -> CentredEnclosure:
     """The enclosure with its :class:`CentredParts` (and without the raw centre and gradient
     enclosures): for enclosures that serve many bounds, e.g. kept in a cache; with the planar
-    frames of the vector components whose rows are ``vector_rows``."""
+    frames of the vector components whose rows are ``vector_rows``.
+
+    First order (mean value theorem, ``G`` the gradient enclosure over the box): ``J(x) in
+    J(c) + G (x - c)``, so with ``gm`` the midpoint of ``G`` and ``g_rad`` its radius,
+    ``E = g_rad r + rad(J(c))``: the remainder shrinks like ``r^2`` only as fast as the
+    natural gradient enclosure narrows, which for chains of rotations is slowly.
+
+    Second order (when the enclosure has the centre gradients and the Taylor remainder,
+    :class:`JacobianEnclosure` with ``second_order=True``): ``gm`` is the gradient at the
+    centre and ``J(x) = J(c) + gm (x - c) + (g(c) - gm)(x - c) + 1/2 dx' H(xi) dx``, so
+    ``E2 = rad(J(c)) + rad(g(c)) r + 1/2 sum_ik |H_ik| r_i r_k``; the first-order form with
+    the same ``gm`` holds too (``J(x) in J(c) + G (x - c)`` and ``|G - gm| <= g_rad =
+    max(G_hi - gm, gm - G_lo)``), and each entry keeps the smaller ``E``.  Where the
+    Hessian enclosure is not finite the first-order remainder serves.
+    """
     assert enc.centre_lower is not None and enc.centre_upper is not None
     assert enc.gradient_lower is not None and enc.gradient_upper is not None
     ok = (np.isfinite(enc.centre_lower) & np.isfinite(enc.centre_upper)
           & np.all(np.isfinite(enc.gradient_lower) & np.isfinite(enc.gradient_upper), axis=-1))
+    second = enc.taylor_remainder is not None
+    if second:
+        assert enc.centre_gradient_lower is not None and enc.centre_gradient_upper is not None
+        ok &= np.all(np.isfinite(enc.centre_gradient_lower)
+                     & np.isfinite(enc.centre_gradient_upper), axis=-1)
     a, a_rad = _mid_rad(np.where(ok, enc.centre_lower, 0.0), np.where(ok, enc.centre_upper, 0.0))
-    gm, g_rad = _mid_rad(np.where(ok[..., None], enc.gradient_lower, 0.0),
-                         np.where(ok[..., None], enc.gradient_upper, 0.0))
     r = np.asarray(enc.radius, dtype=np.float64)
-    remainder = _up_sum(_up_sum(np.einsum("brjd,bd->brj", g_rad, r), r.shape[1]) + a_rad, 1)
+    d = r.shape[1]
+    g_lo = np.where(ok[..., None], enc.gradient_lower, 0.0)
+    g_hi = np.where(ok[..., None], enc.gradient_upper, 0.0)
+    if second:
+        assert enc.centre_gradient_lower is not None and enc.centre_gradient_upper is not None
+        assert enc.taylor_remainder is not None
+        gm, gc_rad = _mid_rad(np.where(ok[..., None], enc.centre_gradient_lower, 0.0),
+                              np.where(ok[..., None], enc.centre_gradient_upper, 0.0))
+        # g(x) in [g_lo, g_hi]: |g(x) - gm| <= max(g_hi - gm, gm - g_lo), rounded up (each
+        # difference is rounded once, relative to itself)
+        g_rad = np.maximum(np.maximum(g_hi - gm, gm - g_lo), 0.0) * (1.0 + 2 * _EPS)
+        first = _up_sum(_up_sum(np.einsum("brjd,bd->brj", g_rad, r), d) + a_rad, 1)
+        taylor = np.where(ok, enc.taylor_remainder, np.inf)
+        taylor = _up_sum(taylor + _up_sum(np.einsum("brjd,bd->brj", gc_rad, r), d) + a_rad, 2)
+        remainder = np.minimum(first, np.where(np.isnan(taylor), np.inf, taylor))
+    else:
+        gm, g_rad = _mid_rad(g_lo, g_hi)
+        remainder = _up_sum(_up_sum(np.einsum("brjd,bd->brj", g_rad, r), d) + a_rad, 1)
     frames = {}
     for rows3 in vector_rows:
         columns = a[:, list(rows3)]
@@ -611,18 +656,27 @@ class JacobianEnclosure:
         :func:`tolalloc.intervals.restrict_inputs` first to fix the non-motion parameters.
     n_tol
         Number ``n`` of toleranced parameters (columns of ``J``).
+    second_order
+        Also enclose the Hessian of every entry over each box and the gradient at its centre,
+        for the second-order Taylor remainder (see :func:`with_parts`): an evaluation costs
+        several times more, and the remainder near a maximum is several times smaller, which
+        lets the branch and bound retire boxes a level or two earlier (in 4-D, a few times
+        fewer boxes).
 
     Notes
     -----
     The centred form relies on the mean value theorem entry by entry,
-    ``J(x) in J(c) + [dJ/dq](box) (x - c)``.  It is used only on boxes where no operation of
+    ``J(x) in J(c) + [dJ/dq](box) (x - c)``, and the second-order form on Taylor's theorem
+    with the Lagrange remainder; the smoothness check then covers the Hessian's operations
+    too (on boxes where none can change branch and the Hessian enclosure is finite, ``J`` is
+    twice continuously differentiable).  It is used only on boxes where no operation of
     ``J`` or of its casadi derivative can change branch (``floor``, ``sign``, comparisons,
     ``if_else``, the ``atan2`` branch cut, the ``fabs``/``fmin``/``fmax`` kinks through their
     derivatives) and the derivative enclosure is bounded (no pole or infinite slope): there
     ``J`` is continuously differentiable.  Elsewhere the centred bounds are the natural ones.
     """
 
-    def __init__(self, function: object, n_tol: int) -> None:
+    def __init__(self, function: object, n_tol: int, *, second_order: bool = False) -> None:
         import casadi as ca
 
         from .intervals import IntervalFunction
@@ -640,10 +694,19 @@ class JacobianEnclosure:
         q = ca.SX.sym("q", self.n_motion)
         entries = ca.vec(ca.densify(function(ca.reshape(q, function.size_in(0)))))
         gradient = ca.jacobian(entries, q)
-        self._jacobian = IntervalFunction(ca.Function("jacobian_entries", [q], [entries]))
-        self._combined = IntervalFunction(
-            ca.Function("jacobian_and_gradient", [q], [ca.vertcat(entries, ca.vec(gradient))])
-        )
+        # Common subexpressions merged (ca.cse): the same intervals from fewer instructions
+        # (an interval is a function of its node's expression, however often it is used).
+        self._jacobian = IntervalFunction(ca.Function("jacobian_entries", [q], [ca.cse(entries)]))
+        self._combined = IntervalFunction(ca.Function(
+            "jacobian_and_gradient", [q], [ca.cse(ca.vertcat(entries, ca.vec(gradient)))]))
+        self.second_order = bool(second_order)
+        self._taylor = None
+        if self.second_order:
+            # The upper triangle of each entry's Hessian, block i holding d2J/dq_i dq_k, k >= i.
+            hessian = [ca.vec(ca.jacobian(gradient[:, i], q[i:])) for i in range(self.n_motion)]
+            self._taylor = IntervalFunction(ca.Function(
+                "jacobian_gradient_hessian", [q],
+                [ca.cse(ca.vertcat(entries, ca.vec(gradient), *hessian))]))
 
     def _split(self, flat: FloatArray) -> FloatArray:
         """``vec(J)`` rows ``(N, R n)`` as ``(N, R, n)``."""
@@ -659,14 +722,24 @@ class JacobianEnclosure:
         lo = np.atleast_2d(np.asarray(lower, dtype=np.float64))
         hi = np.atleast_2d(np.asarray(upper, dtype=np.float64))
         centre, radius = _mid_rad(lo, hi)
-        c_lo, c_hi = self._jacobian(centre, centre)
-        b_lo, b_hi, smooth = self._combined.with_smoothness(lo, hi)
         m, d, n_box = self.n_rows * self.n_tol, self.n_motion, lo.shape[0]
 
         def gradient(flat: FloatArray) -> FloatArray:
-            g = flat[:, m:].reshape(n_box, d, m).transpose(0, 2, 1)  # (N, m, d)
+            g = flat[:, m:m + m * d].reshape(n_box, d, m).transpose(0, 2, 1)  # (N, m, d)
             return g.reshape(n_box, self.n_tol, self.n_rows, d).transpose(0, 2, 1, 3)
 
+        if self._taylor is None:
+            c_lo, c_hi = self._jacobian(centre, centre)
+            b_lo, b_hi, smooth = self._combined.with_smoothness(lo, hi)
+            extra: dict[str, FloatArray] = {}
+        else:
+            c_lo, c_hi = self._combined(centre, centre)
+            b_lo, b_hi, smooth = self._taylor.with_smoothness(lo, hi)
+            extra = {"centre_gradient_lower": gradient(c_lo),
+                     "centre_gradient_upper": gradient(c_hi),
+                     "taylor_remainder": self._split(_taylor_remainder(
+                         b_lo[:, m + m * d:], b_hi[:, m + m * d:], radius, m))}
+            c_lo, c_hi = c_lo[:, :m], c_hi[:, :m]
         return CentredEnclosure(
             box_lower=self._split(b_lo[:, :m]),
             box_upper=self._split(b_hi[:, :m]),
@@ -676,35 +749,36 @@ class JacobianEnclosure:
             gradient_upper=gradient(b_hi),
             radius=radius,
             smooth=np.asarray(smooth, dtype=bool),
+            **extra,
         )
+
+
+def _taylor_remainder(h_lo: FloatArray, h_hi: FloatArray, radius: FloatArray,
+                      m: int) -> FloatArray:
+    """``1/2 sum_ik max|H_ik| r_i r_k`` ``(N, m)`` from the Hessian enclosures of ``m``
+    entries, blocks ``(i, k >= i)`` of ``m`` columns each (off-diagonal blocks count twice);
+    ``inf`` where an enclosure is not finite."""
+    d = radius.shape[1]
+    magnitude = np.maximum(np.abs(h_lo), np.abs(h_hi))
+    total = np.zeros((h_lo.shape[0], m))
+    block = 0
+    for i in range(d):
+        for k in range(i, d):
+            # r_i r_k (x2 exactly off the diagonal): two roundings per term, d(d+1)/2 terms
+            total += magnitude[:, block * m:(block + 1) * m] * (
+                radius[:, i] * radius[:, k] * (1.0 if k == i else 2.0))[:, None]
+            block += 1
+    total = 0.5 * _up_sum(total, d * (d + 1) // 2 + 2)
+    return np.where(np.isnan(total), np.inf, total)
 
 
 def _centred_parts(
     enc: CentredEnclosure, idx: NDArray[np.intp], used: NDArray[np.bool_]
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, NDArray[np.bool_]]:
-    """Midpoints ``a``, remainders ``E`` (entry-wise), gradient midpoints and radii."""
-    if enc.parts is not None:
-        return _selected_parts(enc, idx, used)
-    assert enc.centre_lower is not None and enc.centre_upper is not None
-    assert enc.gradient_lower is not None and enc.gradient_upper is not None
-    c_lo = enc.centre_lower[:, idx][:, :, used]
-    c_hi = enc.centre_upper[:, idx][:, :, used]
-    g_lo = enc.gradient_lower[:, idx][:, :, used]
-    g_hi = enc.gradient_upper[:, idx][:, :, used]
-    r = np.asarray(enc.radius, dtype=np.float64)
-    finite = np.all(np.isfinite(c_lo) & np.isfinite(c_hi), axis=(1, 2)) & np.all(
-        np.isfinite(g_lo) & np.isfinite(g_hi), axis=(1, 2, 3)
-    )
-    if enc.smooth is not None:
-        finite &= np.asarray(enc.smooth, dtype=bool)
-    f3 = finite[:, None, None]
-    a, a_rad = _mid_rad(np.where(f3, c_lo, 0.0), np.where(f3, c_hi, 0.0))
-    gm, g_rad = _mid_rad(np.where(f3[..., None], g_lo, 0.0), np.where(f3[..., None], g_hi, 0.0))
-    d = r.shape[1]
-    # |J(x) - a - gm (x - c)| <= g_rad r + a_rad  (entry-wise, mean value theorem)
-    remainder = _up_sum(np.einsum("brjd,bd->brj", g_rad, r), d) + a_rad
-    remainder = _up_sum(remainder, 1)
-    return a, remainder, gm, g_rad, r, finite
+    """Midpoints ``a``, remainders ``E`` (entry-wise), linear coefficients and gradient radii
+    of rows ``idx`` and columns ``used`` (see :class:`CentredParts`), the radii and where the
+    boxes are finite."""
+    return _selected_parts(enc if enc.parts is not None else with_parts(enc), idx, used)
 
 
 def _selected_parts(
