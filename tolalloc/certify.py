@@ -728,17 +728,17 @@ class JacobianEnclosure:
             g = flat[:, m:m + m * d].reshape(n_box, d, m).transpose(0, 2, 1)  # (N, m, d)
             return g.reshape(n_box, self.n_tol, self.n_rows, d).transpose(0, 2, 1, 3)
 
+        centre_gradient: tuple[FloatArray, FloatArray] | tuple[None, None] = (None, None)
+        taylor = None
         if self._taylor is None:
             c_lo, c_hi = self._jacobian(centre, centre)
             b_lo, b_hi, smooth = self._combined.with_smoothness(lo, hi)
-            extra: dict[str, FloatArray] = {}
         else:
             c_lo, c_hi = self._combined(centre, centre)
             b_lo, b_hi, smooth = self._taylor.with_smoothness(lo, hi)
-            extra = {"centre_gradient_lower": gradient(c_lo),
-                     "centre_gradient_upper": gradient(c_hi),
-                     "taylor_remainder": self._split(_taylor_remainder(
-                         b_lo[:, m + m * d:], b_hi[:, m + m * d:], radius, m))}
+            centre_gradient = (gradient(c_lo), gradient(c_hi))
+            taylor = self._split(_taylor_remainder(b_lo[:, m + m * d:], b_hi[:, m + m * d:],
+                                                   radius, m))
             c_lo, c_hi = c_lo[:, :m], c_hi[:, :m]
         return CentredEnclosure(
             box_lower=self._split(b_lo[:, :m]),
@@ -749,7 +749,9 @@ class JacobianEnclosure:
             gradient_upper=gradient(b_hi),
             radius=radius,
             smooth=np.asarray(smooth, dtype=bool),
-            **extra,
+            centre_gradient_lower=centre_gradient[0],
+            centre_gradient_upper=centre_gradient[1],
+            taylor_remainder=taylor,
         )
 
 
