@@ -433,3 +433,30 @@ def test_restrict_inputs_agrees_with_the_original_and_folds_constants() -> None:
     np.testing.assert_allclose(casadi_values(small, q), casadi_values(full, x_full), rtol=1e-14)
     with pytest.raises(ValueError):
         restrict_inputs(full, [0, 0], values)
+
+
+@pytest.mark.parametrize("boxes", [1, 7, 300])
+def test_grouped_evaluation_equals_the_one_by_one_evaluation(boxes: int) -> None:
+    """The level-by-level evaluation (few boxes) gives bit for bit the enclosures and the
+    smoothness flags of the instruction-by-instruction one, on a graph with every grouped rule,
+    constants, a fixed input and rules with jumps (sign, fmin, comparisons, if_else)."""
+    x = ca.SX.sym("x", 3)
+    expressions = [
+        ca.sin(x[0]) * ca.cos(x[1]) + 2.5 * x[2], ca.sqrt(ca.fabs(x[0]) + 1) / (x[1] + 3),
+        ca.exp(x[0] / 4) - ca.log(x[2] + 2), ca.atan(x[1]) * ca.tanh(x[0]) - x[2] ** 2,
+        ca.fmin(x[0], x[1]) + ca.fmax(x[1], x[2]) * 3.0, ca.sign(x[0]) * x[1],
+        ca.if_else(x[0] < x[1], x[2], -x[2]), ca.hypot(x[0], x[2]) - 1 / (x[0] ** 2 + 1),
+        ca.atan2(x[1], x[0] + 3) + ca.power(x[2], 3) + ca.sinh(x[0] / 3) * ca.cosh(x[1] / 3),
+        (x[0] * x[1] - x[2]) * (x[0] + x[1] * 0.5) + ca.asin(x[0] / 4) + ca.acos(x[1] / 4),
+    ]
+    function = IntervalFunction(ca.Function("mixed", [x], [ca.vertcat(*expressions)]))
+    rng = np.random.default_rng(boxes)
+    lo = rng.uniform(-1.5, 1.5, (boxes, 3))
+    hi = lo + rng.uniform(0.0, 0.8, (boxes, 3))
+    lo[:, 2] = hi[:, 2] = 0.7  # a fixed input: a scalar for the one-by-one evaluation
+    grouped = function.with_smoothness(lo, hi)
+    each = function._evaluate_each(lo, hi, track_jumps=True)
+    for a, b in zip(grouped, each, strict=True):
+        np.testing.assert_array_equal(a, b)
+    if boxes > 1:
+        assert not np.all(grouped[2]) and np.any(grouped[2])  # the jumps are exercised

@@ -45,9 +45,14 @@ Register invariant: every register holds ``lower <= upper``, no NaN, ``lower < +
 rewrites ``x * x`` as ``sq(x)``, ``x + x`` as ``twice(x)`` and ``x - x`` as ``0``).
 
 Input columns whose lower and upper bounds are equal across all boxes (fixed parameters) are
-propagated as scalars, so the instructions that only depend on them cost a fraction of the
-others.  For a function of many fixed parameters, :func:`restrict_inputs` substitutes them
-symbolically beforehand, which lets casadi fold them away entirely.
+propagated as scalars when many boxes are evaluated one instruction at a time, so the
+instructions that only depend on them cost a fraction of the others.  For a function of many
+fixed parameters, :func:`restrict_inputs` substitutes them symbolically beforehand, which lets
+casadi fold them away entirely.
+
+Few boxes (at most ``_GROUP_BOXES``) are evaluated level by level instead: the instructions of
+one level and one rule (thousands in a Jacobian's Hessian, tens of levels) in one call on
+stacked arrays, which removes most of numpy's fixed cost per call (see ``_Schedule``).
 """
 
 from __future__ import annotations
@@ -258,6 +263,50 @@ def _div(al: Any, ah: Any, bl: Any, bh: Any) -> Pair:
     lo = np.where(zero, -_INF, _dn(lo))
     hi = np.where(zero, _INF, _up(hi))
     return _guard(lo, hi)
+
+
+# Stacked rules for the grouped evaluation (arguments ``(k, N)``: k instructions at once); the
+# same operations as _add, _sub and _mul on arrays, with the rounding broadcast over k.
+_CLAMP_LO3 = _CLAMP_LO[:, :, None]
+_CLAMP_HI3 = _CLAMP_HI[:, :, None]
+_SIGN_EPS3 = _SIGN_EPS[:, :, None]
+_SIGN_ABS3 = _SIGN_ABS[:, :, None]
+
+
+def _round_stacked(r: Any) -> Pair:
+    """:func:`_round_rows` for a ``(2, k, N)`` result."""
+    np.minimum(r, _CLAMP_HI3, out=r)
+    np.maximum(r, _CLAMP_LO3, out=r)
+    t = np.abs(r)
+    t *= _SIGN_EPS3
+    r += t
+    r += _SIGN_ABS3
+    return r[0], r[1]
+
+
+def _add_stacked(al: Any, ah: Any, bl: Any, bh: Any) -> Pair:
+    r = np.empty((2, *al.shape))
+    np.add(al, bl, out=r[0])
+    np.add(ah, bh, out=r[1])
+    return _round_stacked(r)
+
+
+def _sub_stacked(al: Any, ah: Any, bl: Any, bh: Any) -> Pair:
+    r = np.empty((2, *al.shape))
+    np.subtract(al, bh, out=r[0])
+    np.subtract(ah, bl, out=r[1])
+    return _round_stacked(r)
+
+
+def _mul_stacked(al: Any, ah: Any, bl: Any, bh: Any) -> Pair:
+    r = np.empty((2, *al.shape))
+    p1 = al * bl
+    p2 = al * bh
+    p3 = ah * bl
+    p4 = ah * bh
+    np.fmin(np.fmin(p1, p2), np.fmin(p3, p4), out=r[0])
+    np.fmax(np.fmax(p1, p2, out=p1), np.fmax(p3, p4, out=p3), out=r[1])
+    return _guard(*_round_stacked(r))
 
 
 def _inv(al: Any, ah: Any) -> Pair:
@@ -627,6 +676,22 @@ _BINARY_NAMES: dict[str, Callable[[Any, Any, Any, Any], Pair]] = {
 #: and constants).
 SUPPORTED_OPERATIONS: tuple[str, ...] = tuple(sorted({*_UNARY_NAMES, *_BINARY_NAMES}))
 
+#: Rules evaluated for many instructions at once (arguments of shape ``(k, N)``): element-wise
+#: for any shape (no test of whether an argument is a scalar), and without jumps.  add, sub and
+#: mul have stacked versions; the others are used as they are.
+_GROUPED: dict[Callable[..., Pair], Callable[..., Pair]] = {
+    _add: _add_stacked, _sub: _sub_stacked, _mul: _mul_stacked,
+    **{rule: rule for rule in (
+        _assign, _neg, _sq, _twice, _sqrt, _inv, _fabs, _sin, _cos, _tan, _exp, _expm1,
+        _log, _log1p, _asin, _acos, _atan, _sinh, _cosh, _tanh, _asinh, _acosh, _atanh,
+        _div, _fmin, _fmax, _hypot)},
+}
+#: Largest number of boxes evaluated grouped: beyond it the one-by-one evaluation's fixed cost
+#: per instruction is spread thin enough, and its short-lived arrays stay in the caches where
+#: the grouped ones (instructions x boxes) do not (the 4-variable Taylor function of the
+#: flagship's axis: 20 against 75 ms for 128 boxes, 60 against 92 ms for 512, even at 1024).
+_GROUP_BOXES = 768
+
 # --- jumps ---------------------------------------------------------------------------------------
 # Where an operation with a jump may switch inside a box, a function built from it need not obey
 # the mean value theorem there; these tests say where that may happen (from the argument
@@ -756,6 +821,7 @@ class IntervalFunction:
         self.n_instructions: int = int(function.n_instructions())
         self._work_size = int(function.sz_w())
         self._program = self._compile(function)
+        self._schedule: _Schedule | None = None
 
     @staticmethod
     def _compile(function: Any) -> list[tuple[int, Any, int, int, int, Any]]:
@@ -837,6 +903,27 @@ class IntervalFunction:
     def _evaluate(
         self, lower: ArrayLike, upper: ArrayLike, *, track_jumps: bool
     ) -> tuple[NDArray[np.float64], NDArray[np.float64], Any]:
+        """Few boxes: the instructions level by level, those of one rule and level at once (see
+        :class:`_Schedule`); many: one by one.  Both give the same numbers, except that the
+        grouped rules see fixed inputs and constants as arrays (a product with an exact zero
+        then gets +-1e-300 instead of 0)."""
+        lo_in, hi_in, single = self._check_input(lower, upper)
+        n_box = lo_in.shape[0]
+        if n_box > _GROUP_BOXES or n_box == 0:
+            return self._evaluate_each(lower, upper, track_jumps=track_jumps)
+        if self._schedule is None:
+            self._schedule = _Schedule(self._program, self.n_in)
+        out_lo = np.zeros((n_box, self.n_out))
+        out_hi = np.zeros((n_box, self.n_out))
+        jumps = np.zeros(n_box, dtype=bool)
+        with np.errstate(all="ignore"):
+            self._schedule.run(lo_in, hi_in, out_lo, out_hi, jumps if track_jumps else None)
+        if single:
+            return out_lo[0], out_hi[0], bool(~jumps[0])
+        return out_lo, out_hi, ~jumps
+
+    def _check_input(self, lower: ArrayLike, upper: ArrayLike
+                     ) -> tuple[NDArray[np.float64], NDArray[np.float64], bool]:
         lo_in = np.asarray(lower, dtype=np.float64)
         hi_in = np.asarray(upper, dtype=np.float64)
         single = lo_in.ndim == 1
@@ -852,6 +939,13 @@ class IntervalFunction:
             raise ValueError("box end points must be finite")
         if np.any(lo_in > hi_in):
             raise ValueError("lower must not exceed upper")
+        return lo_in, hi_in, single
+
+    def _evaluate_each(
+        self, lower: ArrayLike, upper: ArrayLike, *, track_jumps: bool
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], Any]:
+        """The instructions one by one (the reference for the grouped evaluation)."""
+        lo_in, hi_in, single = self._check_input(lower, upper)
         n_box = lo_in.shape[0]
         columns_lo: list[Any] = []
         columns_hi: list[Any] = []
@@ -892,6 +986,160 @@ class IntervalFunction:
         if single:
             return out_lo[0], out_hi[0], bool(~jumps[0])
         return out_lo, out_hi, ~jumps
+
+
+class _Schedule:
+    """The program of an :class:`IntervalFunction` rearranged for grouped evaluation.
+
+    Every instruction gets a level (one more than its arguments'; inputs and constants 0);
+    instructions of one level do not depend on each other, so those of one rule in
+    :data:`_GROUPED` run as one call on ``(k, N)`` arrays gathered from a register file, which
+    replaces thousands of numpy calls on short arrays by a few hundred on long ones (the
+    interval rules are element-wise, so every entry is computed as before).  Instructions
+    whose arguments are all constants are folded once here; the others (rules with jumps or
+    scalar special cases) run one by one, with constants passed as scalars as in
+    :meth:`IntervalFunction._evaluate_each`.  Registers are reused once a value is dead.
+    """
+
+    def __init__(self, program: Sequence[tuple[int, Any, int, int, int, Any]], n_in: int):
+        # Values: ("in", j) inputs, ("const", pair) constants, ("op", ...) results.
+        register: dict[int, int] = {}  # work register -> value id
+        kinds: list[str] = []
+        constants: dict[int, Pair] = {}
+        inputs: dict[int, int] = {}  # value id -> input entry
+        level: list[int] = []
+        operations: list[tuple[int, Any, tuple[int, ...], Any]] = []  # (value, rule, args, jump)
+        outputs: list[tuple[int, int]] = []  # (value, output entry)
+        with np.errstate(all="ignore"):
+            for kind, fun, a, b, o, jump in program:
+                if kind == _OUTPUT:
+                    outputs.append((register[a], b))
+                    continue
+                value = len(kinds)
+                if kind == _INPUT:
+                    kinds.append("in")
+                    inputs[value] = a
+                    level.append(0)
+                elif kind == _CONST:
+                    kinds.append("const")
+                    constants[value] = fun
+                    level.append(0)
+                else:
+                    args: tuple[int, ...] = ((register[a],) if kind == _UNARY
+                                             else (register[a], register[b]))
+                    if all(x in constants for x in args) and jump is None:
+                        # Folded: the rule on the scalar enclosures, as the one-by-one
+                        # evaluation would compute it every time.
+                        pair = fun(*[e for x in args for e in constants[x]])
+                        kinds.append("const")
+                        constants[value] = (np.float64(pair[0]), np.float64(pair[1]))
+                        level.append(0)
+                    else:
+                        kinds.append("op")
+                        level.append(1 + max(level[x] for x in args))
+                        operations.append((value, fun, args, jump))
+                register[o] = value
+        # Steps in level order: grouped rules, one step per (level, rule); the others alone.
+        steps: dict[tuple[int, Any], list[tuple[int, tuple[int, ...]]]] = {}
+        singles: list[tuple[int, int, Any, tuple[int, ...], Any]] = []
+        for value, fun, args, jump in operations:
+            if jump is None and fun in _GROUPED:
+                steps.setdefault((level[value], fun), []).append((value, args))
+            else:
+                singles.append((level[value], value, fun, args, jump))
+        order: list[tuple[int, int, Any, Any, Any]] = (
+            [(lv, 0, fun, members, None) for (lv, fun), members in steps.items()]
+            + [(lv, 1, fun, [(value, args)], jump) for lv, value, fun, args, jump in singles])
+        order.sort(key=lambda step: (step[0], step[1]))
+        # Registers: inputs first, then the constants that grouped steps read, then results
+        # (a register is reused after the last step that reads its value).
+        grouped_constants = sorted({x for _, kind, _, members, _ in order if kind == 0
+                                    for _, args in members for x in args if x in constants})
+        last_use: dict[int, int] = {}
+        for index, (_, _, _, members, _) in enumerate(order):
+            for _, args in members:
+                for x in args:
+                    last_use[x] = index
+        for value, _ in outputs:
+            last_use[value] = len(order)
+        slot: dict[int, int] = {}
+        for value in inputs:
+            slot[value] = len(slot)
+        for value in grouped_constants:
+            slot[value] = len(slot)
+        pinned = len(slot)
+        free: list[int] = []
+        size = pinned
+        dying: dict[int, list[int]] = {}
+        for value, index in last_use.items():
+            if kinds[value] == "op":
+                dying.setdefault(index, []).append(value)
+        self.steps: list[tuple[Any, Any, Any, Any, Any, bool]] = []
+        for index, (_, kind, fun, members, jump) in enumerate(order):
+            outs = []
+            for value, _ in members:
+                if free:
+                    slot[value] = free.pop()
+                else:
+                    slot[value] = size
+                    size += 1
+                outs.append(slot[value])
+            if kind == 0:
+                arity = len(members[0][1])
+                arg_slots = tuple(np.array([slot[args[i]] for _, args in members], dtype=np.intp)
+                                  for i in range(arity))
+                self.steps.append((_GROUPED[fun], arg_slots, np.array(outs, dtype=np.intp),
+                                   None, None, True))
+            else:
+                (_, args), = members
+                # Scalar constants stay scalars for the rules that treat them specially.
+                refs = tuple(("c", constants[x]) if x in constants else ("r", slot[x])
+                             for x in args)
+                self.steps.append((fun, refs, outs[0], jump, None, False))
+            for value in dying.get(index, ()):
+                free.append(slot[value])
+        self.size = size
+        self.inputs = [(slot[value], j) for value, j in inputs.items()]
+        self.constant_rows = [(slot[value], constants[value]) for value in grouped_constants]
+        self.outputs: list[tuple[tuple[str, Any], int]] = [
+            (("c", constants[value]) if value in constants else ("r", slot[value]), b)
+            for value, b in outputs]
+
+    def run(self, lo_in: NDArray, hi_in: NDArray, out_lo: NDArray, out_hi: NDArray,
+            jumps: NDArray | None) -> None:
+        """Evaluate the boxes ``(N, n)`` into ``out_lo``, ``out_hi`` ``(N, m)`` (views), and
+        OR the possible jumps into ``jumps`` ``(N,)`` if given."""
+        n_box = lo_in.shape[0]
+        lo = np.empty((self.size, n_box))
+        hi = np.empty((self.size, n_box))
+        for row, j in self.inputs:
+            lo[row] = lo_in[:, j]
+            hi[row] = hi_in[:, j]
+        for row, (cl, ch) in self.constant_rows:
+            lo[row] = cl
+            hi[row] = ch
+        for fun, args, outs, jump, _, grouped in self.steps:
+            if grouped:
+                if len(args) == 1:
+                    rl, rh = fun(lo[args[0]], hi[args[0]])
+                else:
+                    rl, rh = fun(lo[args[0]], hi[args[0]], lo[args[1]], hi[args[1]])
+                lo[outs] = rl
+                hi[outs] = rh
+            else:
+                values = [e for kind, ref in args
+                          for e in (ref if kind == "c" else (lo[ref], hi[ref]))]
+                if jumps is not None and jump is not None:
+                    jumps |= jump(*values)
+                rl, rh = fun(*values)
+                lo[outs] = rl
+                hi[outs] = rh
+        for (kind, ref), b in self.outputs:
+            if kind == "c":
+                out_lo[:, b], out_hi[:, b] = ref
+            else:
+                out_lo[:, b] = lo[ref]
+                out_hi[:, b] = hi[ref]
 
 
 def restrict_inputs(
