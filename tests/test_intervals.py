@@ -56,14 +56,34 @@ def points_in(lo: np.ndarray, hi: np.ndarray, fractions: np.ndarray) -> np.ndarr
     return np.clip(pts, lo[:, None, :], hi[:, None, :])
 
 
+def intermediates(function: ca.Function) -> ca.Function:
+    """``x -> every operation node`` of the function's outputs (each scalar once)."""
+    x = ca.SX.sym("x", function.numel_in(0))
+    output = function(x)
+    nodes: dict[int, ca.SX] = {}
+    stack = [output[k] for k in range(output.numel())]
+    while stack:
+        node = stack.pop()
+        if node.is_leaf() or node.element_hash() in nodes:
+            continue
+        nodes[node.element_hash()] = node
+        stack += [node.dep(i) for i in range(node.n_dep())]
+    return ca.Function("intermediates", [x], [ca.vertcat(ca.SX(0), *nodes.values())])
+
+
 def assert_encloses(function: ca.Function, lo: np.ndarray, hi: np.ndarray, fr: np.ndarray) -> None:
-    """The interval result over each box holds casadi's value at every point in it."""
+    """The interval result over each box holds casadi's value at every point in it at which
+    the function is defined: no intermediate is NaN (the module's contract; fmax(x, sqrt(x))
+    at x < 0 is x for casadi, through a NaN)."""
     out_lo, out_hi = IntervalFunction(function)(lo, hi)
     assert not np.any(np.isnan(out_lo)) and not np.any(np.isnan(out_hi))
     assert np.all(out_lo <= out_hi)
     pts = points_in(lo, hi, fr)
-    values = casadi_values(function, pts.reshape(-1, lo.shape[1])).reshape(*pts.shape[:2], -1)
-    defined = ~np.isnan(values)
+    flat = pts.reshape(-1, lo.shape[1])
+    values = casadi_values(function, flat).reshape(*pts.shape[:2], -1)
+    inner = casadi_values(intermediates(function), flat)
+    defined = ~np.isnan(values) & ~np.any(np.isnan(inner), axis=1).reshape(
+        *pts.shape[:2], 1)
     inside = (out_lo[:, None, :] <= values) & (values <= out_hi[:, None, :])
     bad = defined & ~inside
     if np.any(bad):

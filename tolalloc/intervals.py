@@ -904,9 +904,10 @@ class IntervalFunction:
         self, lower: ArrayLike, upper: ArrayLike, *, track_jumps: bool
     ) -> tuple[NDArray[np.float64], NDArray[np.float64], Any]:
         """Few boxes: the instructions level by level, those of one rule and level at once (see
-        :class:`_Schedule`); many: one by one.  Both give the same numbers, except that the
-        grouped rules see fixed inputs and constants as arrays (a product with an exact zero
-        then gets +-1e-300 instead of 0)."""
+        :class:`_Schedule`); many: one by one.  Both give the same numbers, except where the
+        one-by-one evaluation takes a scalar shortcut for a fixed input (a product with an
+        exact zero, a sum of two fixed values): there the grouped rules, which see arrays,
+        may round one ulp or 1e-300 further out."""
         lo_in, hi_in, single = self._check_input(lower, upper)
         n_box = lo_in.shape[0]
         if n_box > _GROUP_BOXES or n_box == 0:
