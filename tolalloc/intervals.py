@@ -169,27 +169,29 @@ def _neg(al: Any, ah: Any) -> Pair:
 
 
 def _buffer(a: Any, b: Any) -> Any:
-    """A fresh ``(2, N)`` array for a result over ``N`` boxes, or None if both are scalars."""
+    """A fresh ``(2, *shape)`` array for a result over boxes ``(N,)`` (or ``(k, N)``: k
+    instructions of the grouped evaluation), or None if both are scalars."""
     if a.ndim:
-        return np.empty((2, a.shape[0]))
+        return np.empty((2, *a.shape))
     if b.ndim:
-        return np.empty((2, b.shape[0]))
+        return np.empty((2, *b.shape))
     return None
 
 
 def _round_rows(r: Any) -> Pair:
-    """Round a fresh ``(2, N)`` result (row 0 lower, row 1 upper) outward like _dn / _up.
+    """Round a fresh ``(2, ...)`` result (``r[0]`` lower, ``r[1]`` upper) outward like _dn / _up.
 
     ``r -+ |r| eps`` moves each end point at least half an ulp outward (see :func:`_dn`); the
     ``-+ 1e-300`` then covers subnormal and zero results.  Overflowed end points are first
     clamped (``+inf`` lower to the largest float, ``-inf`` upper to minus it).
     """
-    np.minimum(r, _CLAMP_HI, out=r)
-    np.maximum(r, _CLAMP_LO, out=r)
-    t = np.abs(r)
+    flat = r.reshape(2, -1)  # a view (the buffer is contiguous): the rows' constants broadcast
+    np.minimum(flat, _CLAMP_HI, out=flat)
+    np.maximum(flat, _CLAMP_LO, out=flat)
+    t = np.abs(flat)
     t *= _SIGN_EPS
-    r += t
-    r += _SIGN_ABS
+    flat += t
+    flat += _SIGN_ABS
     return r[0], r[1]
 
 
@@ -263,50 +265,6 @@ def _div(al: Any, ah: Any, bl: Any, bh: Any) -> Pair:
     lo = np.where(zero, -_INF, _dn(lo))
     hi = np.where(zero, _INF, _up(hi))
     return _guard(lo, hi)
-
-
-# Stacked rules for the grouped evaluation (arguments ``(k, N)``: k instructions at once); the
-# same operations as _add, _sub and _mul on arrays, with the rounding broadcast over k.
-_CLAMP_LO3 = _CLAMP_LO[:, :, None]
-_CLAMP_HI3 = _CLAMP_HI[:, :, None]
-_SIGN_EPS3 = _SIGN_EPS[:, :, None]
-_SIGN_ABS3 = _SIGN_ABS[:, :, None]
-
-
-def _round_stacked(r: Any) -> Pair:
-    """:func:`_round_rows` for a ``(2, k, N)`` result."""
-    np.minimum(r, _CLAMP_HI3, out=r)
-    np.maximum(r, _CLAMP_LO3, out=r)
-    t = np.abs(r)
-    t *= _SIGN_EPS3
-    r += t
-    r += _SIGN_ABS3
-    return r[0], r[1]
-
-
-def _add_stacked(al: Any, ah: Any, bl: Any, bh: Any) -> Pair:
-    r = np.empty((2, *al.shape))
-    np.add(al, bl, out=r[0])
-    np.add(ah, bh, out=r[1])
-    return _round_stacked(r)
-
-
-def _sub_stacked(al: Any, ah: Any, bl: Any, bh: Any) -> Pair:
-    r = np.empty((2, *al.shape))
-    np.subtract(al, bh, out=r[0])
-    np.subtract(ah, bl, out=r[1])
-    return _round_stacked(r)
-
-
-def _mul_stacked(al: Any, ah: Any, bl: Any, bh: Any) -> Pair:
-    r = np.empty((2, *al.shape))
-    p1 = al * bl
-    p2 = al * bh
-    p3 = ah * bl
-    p4 = ah * bh
-    np.fmin(np.fmin(p1, p2), np.fmin(p3, p4), out=r[0])
-    np.fmax(np.fmax(p1, p2, out=p1), np.fmax(p3, p4, out=p3), out=r[1])
-    return _guard(*_round_stacked(r))
 
 
 def _inv(al: Any, ah: Any) -> Pair:
@@ -677,15 +635,11 @@ _BINARY_NAMES: dict[str, Callable[[Any, Any, Any, Any], Pair]] = {
 SUPPORTED_OPERATIONS: tuple[str, ...] = tuple(sorted({*_UNARY_NAMES, *_BINARY_NAMES}))
 
 #: Rules evaluated for many instructions at once (arguments of shape ``(k, N)``): element-wise
-#: for any shape (no test of whether an argument is a scalar), and without jumps.  add, sub and
-#: mul have stacked versions; the others are used as they are.
-_GROUPED: dict[Callable[..., Pair], Callable[..., Pair]] = {
-    _add: _add_stacked, _sub: _sub_stacked, _mul: _mul_stacked,
-    **{rule: rule for rule in (
-        _assign, _neg, _sq, _twice, _sqrt, _inv, _fabs, _sin, _cos, _tan, _exp, _expm1,
-        _log, _log1p, _asin, _acos, _atan, _sinh, _cosh, _tanh, _asinh, _acosh, _atanh,
-        _div, _fmin, _fmax, _hypot)},
-}
+#: for any shape (their scalar shortcuts only apply to scalars), and without jumps.
+_GROUPED = frozenset((
+    _add, _sub, _mul, _assign, _neg, _sq, _twice, _sqrt, _inv, _fabs, _sin, _cos, _tan, _exp,
+    _expm1, _log, _log1p, _asin, _acos, _atan, _sinh, _cosh, _tanh, _asinh, _acosh, _atanh,
+    _div, _fmin, _fmax, _hypot))
 #: Largest number of boxes evaluated grouped: beyond it the one-by-one evaluation's fixed cost
 #: per instruction is spread thin enough, and its short-lived arrays stay in the caches where
 #: the grouped ones (instructions x boxes) do not (the 4-variable Taylor function of the
@@ -1089,7 +1043,7 @@ class _Schedule:
                 arity = len(members[0][1])
                 arg_slots = tuple(np.array([slot[args[i]] for _, args in members], dtype=np.intp)
                                   for i in range(arity))
-                self.steps.append((_GROUPED[fun], arg_slots, np.array(outs, dtype=np.intp),
+                self.steps.append((fun, arg_slots, np.array(outs, dtype=np.intp),
                                    None, None, True))
             else:
                 (_, args), = members
