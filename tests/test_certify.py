@@ -91,6 +91,16 @@ def jacobian_at(fun: ca.Function, n_tol: int, points: np.ndarray) -> np.ndarray:
     return values.reshape(points.shape[0], n_tol, -1).transpose(0, 2, 1)
 
 
+def gradient_at(fun: ca.Function, n_tol: int, points: np.ndarray) -> np.ndarray:
+    """casadi's ``dJ/dq`` at ``points (P, d)``: shape ``(P, rows, n_tol, d)``."""
+    q = ca.SX.sym("q", fun.numel_in(0))
+    derivative = ca.Function("dJ", [q], [ca.densify(ca.jacobian(fun(q), q))])
+    d = points.shape[1]
+    values = np.array(derivative.map(points.shape[0])(points.T))  # (m, P d)
+    values = values.reshape(-1, points.shape[0], d).transpose(1, 0, 2)  # (P, m, d)
+    return values.reshape(points.shape[0], n_tol, -1, d).transpose(0, 2, 1, 3)
+
+
 def signs(n: int) -> np.ndarray:
     return np.array(list(itertools.product([-1.0, 1.0], repeat=n)))
 
@@ -361,7 +371,9 @@ def test_second_order_remainder_encloses_the_jacobian_and_shrinks_like_r_squared
         excess = np.abs(jac - linear) - parts.remainder[:, None]
         assert np.all(excess[np.broadcast_to(parts.ok[:, None], excess.shape)] <= 0)
         # the gradient bound |dJ/dq(x) - gm| <= g_rad is the one the slopes rely on
-        assert np.all(parts.g_rad >= 0)
+        grad = gradient_at(fun, t.size, x.reshape(-1, d)).reshape(30, 200, -1, t.size, d)
+        beyond = np.abs(grad - parts.gm[:, None]) - parts.g_rad[:, None]
+        assert np.all(beyond[np.broadcast_to(parts.ok[:, None, ..., None], beyond.shape)] <= 0)
     small = with_parts(second.centred(lo, hi)).parts
     small_first = with_parts(first.centred(lo, hi)).parts
     assert small is not None and small_first is not None

@@ -596,31 +596,30 @@ def with_parts(
     assert enc.gradient_lower is not None and enc.gradient_upper is not None
     ok = (np.isfinite(enc.centre_lower) & np.isfinite(enc.centre_upper)
           & np.all(np.isfinite(enc.gradient_lower) & np.isfinite(enc.gradient_upper), axis=-1))
-    second = enc.taylor_remainder is not None
-    if second:
-        assert enc.centre_gradient_lower is not None and enc.centre_gradient_upper is not None
-        ok &= np.all(np.isfinite(enc.centre_gradient_lower)
-                     & np.isfinite(enc.centre_gradient_upper), axis=-1)
+    second = None  # (centre gradient lower, upper, Taylor remainder) when given
+    if (enc.taylor_remainder is not None and enc.centre_gradient_lower is not None
+            and enc.centre_gradient_upper is not None):
+        second = (enc.centre_gradient_lower, enc.centre_gradient_upper, enc.taylor_remainder)
+        ok &= np.all(np.isfinite(second[0]) & np.isfinite(second[1]), axis=-1)
     a, a_rad = _mid_rad(np.where(ok, enc.centre_lower, 0.0), np.where(ok, enc.centre_upper, 0.0))
     r = np.asarray(enc.radius, dtype=np.float64)
     d = r.shape[1]
     g_lo = np.where(ok[..., None], enc.gradient_lower, 0.0)
     g_hi = np.where(ok[..., None], enc.gradient_upper, 0.0)
-    if second:
-        assert enc.centre_gradient_lower is not None and enc.centre_gradient_upper is not None
-        assert enc.taylor_remainder is not None
-        gm, gc_rad = _mid_rad(np.where(ok[..., None], enc.centre_gradient_lower, 0.0),
-                              np.where(ok[..., None], enc.centre_gradient_upper, 0.0))
+    if second is not None:
+        gm, gc_rad = _mid_rad(np.where(ok[..., None], second[0], 0.0),
+                              np.where(ok[..., None], second[1], 0.0))
         # g(x) in [g_lo, g_hi]: |g(x) - gm| <= max(g_hi - gm, gm - g_lo), rounded up (each
         # difference is rounded once, relative to itself)
         g_rad = np.maximum(np.maximum(g_hi - gm, gm - g_lo), 0.0) * (1.0 + 2 * _EPS)
-        first = _up_sum(_up_sum(np.einsum("brjd,bd->brj", g_rad, r), d) + a_rad, 1)
-        taylor = np.where(ok, enc.taylor_remainder, np.inf)
-        taylor = _up_sum(taylor + _up_sum(np.einsum("brjd,bd->brj", gc_rad, r), d) + a_rad, 2)
-        remainder = np.minimum(first, np.where(np.isnan(taylor), np.inf, taylor))
     else:
         gm, g_rad = _mid_rad(g_lo, g_hi)
-        remainder = _up_sum(_up_sum(np.einsum("brjd,bd->brj", g_rad, r), d) + a_rad, 1)
+    remainder = _up_sum(_up_sum(np.einsum("brjd,bd->brj", g_rad, r), d) + a_rad, 1)
+    if second is not None:
+        # inf where the Hessian enclosure is not finite (or the entry not ok): never chosen
+        taylor = np.where(ok, second[2], np.inf) + _up_sum(
+            np.einsum("brjd,bd->brj", gc_rad, r), d) + a_rad
+        remainder = np.minimum(remainder, _up_sum(taylor, 2))
     frames = {}
     for rows3 in vector_rows:
         columns = a[:, list(rows3)]
@@ -761,16 +760,11 @@ def _taylor_remainder(h_lo: FloatArray, h_hi: FloatArray, radius: FloatArray,
     entries, blocks ``(i, k >= i)`` of ``m`` columns each (off-diagonal blocks count twice);
     ``inf`` where an enclosure is not finite."""
     d = radius.shape[1]
-    magnitude = np.maximum(np.abs(h_lo), np.abs(h_hi))
-    total = np.zeros((h_lo.shape[0], m))
-    block = 0
-    for i in range(d):
-        for k in range(i, d):
-            # r_i r_k (x2 exactly off the diagonal): two roundings per term, d(d+1)/2 terms
-            total += magnitude[:, block * m:(block + 1) * m] * (
-                radius[:, i] * radius[:, k] * (1.0 if k == i else 2.0))[:, None]
-            block += 1
-    total = 0.5 * _up_sum(total, d * (d + 1) // 2 + 2)
+    first, second = np.triu_indices(d)  # the blocks' (i, k), in their order
+    # r_i r_k (x2 exactly off the diagonal): two roundings per term, d(d+1)/2 terms
+    weights = radius[:, first] * radius[:, second] * np.where(first == second, 1.0, 2.0)
+    magnitude = np.maximum(np.abs(h_lo), np.abs(h_hi)).reshape(h_lo.shape[0], first.size, m)
+    total = 0.5 * _up_sum(np.einsum("bkm,bk->bm", magnitude, weights), first.size + 2)
     return np.where(np.isnan(total), np.inf, total)
 
 

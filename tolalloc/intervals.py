@@ -855,24 +855,28 @@ class IntervalFunction:
         return self._evaluate(lower, upper, track_jumps=True)
 
     def _evaluate(
-        self, lower: ArrayLike, upper: ArrayLike, *, track_jumps: bool
+        self, lower: ArrayLike, upper: ArrayLike, *, track_jumps: bool,
+        grouped: bool | None = None,
     ) -> tuple[NDArray[np.float64], NDArray[np.float64], Any]:
-        """Few boxes: the instructions level by level, those of one rule and level at once (see
-        :class:`_Schedule`); many: one by one.  Both give the same numbers, except where the
-        one-by-one evaluation takes a scalar shortcut for a fixed input (a product with an
-        exact zero, a sum of two fixed values): there the grouped rules, which see arrays,
-        may round one ulp or 1e-300 further out."""
+        """Few boxes (``grouped`` None): the instructions level by level, those of one rule
+        and level at once (see :class:`_Schedule`); many: one by one.  Both give the same
+        numbers, except where the one-by-one evaluation takes a scalar shortcut for a fixed
+        input (a product with an exact zero, a sum of two fixed values): there the grouped
+        rules, which see arrays, may round one ulp or 1e-300 further out."""
         lo_in, hi_in, single = self._check_input(lower, upper)
         n_box = lo_in.shape[0]
-        if n_box > _GROUP_BOXES or n_box == 0:
-            return self._evaluate_each(lower, upper, track_jumps=track_jumps)
-        if self._schedule is None:
-            self._schedule = _Schedule(self._program, self.n_in)
         out_lo = np.zeros((n_box, self.n_out))
         out_hi = np.zeros((n_box, self.n_out))
         jumps = np.zeros(n_box, dtype=bool)
+        if grouped is None:
+            grouped = 0 < n_box <= _GROUP_BOXES
         with np.errstate(all="ignore"):
-            self._schedule.run(lo_in, hi_in, out_lo, out_hi, jumps if track_jumps else None)
+            if grouped:
+                if self._schedule is None:
+                    self._schedule = _Schedule(self._program)
+                self._schedule.run(lo_in, hi_in, out_lo, out_hi, jumps if track_jumps else None)
+            else:
+                self._run_each(lo_in, hi_in, out_lo, out_hi, jumps if track_jumps else None)
         if single:
             return out_lo[0], out_hi[0], bool(~jumps[0])
         return out_lo, out_hi, ~jumps
@@ -899,8 +903,14 @@ class IntervalFunction:
     def _evaluate_each(
         self, lower: ArrayLike, upper: ArrayLike, *, track_jumps: bool
     ) -> tuple[NDArray[np.float64], NDArray[np.float64], Any]:
-        """The instructions one by one (the reference for the grouped evaluation)."""
-        lo_in, hi_in, single = self._check_input(lower, upper)
+        """The instructions one by one, whatever the number of boxes (the reference for the
+        grouped evaluation)."""
+        return self._evaluate(lower, upper, track_jumps=track_jumps, grouped=False)
+
+    def _run_each(self, lo_in: NDArray, hi_in: NDArray, out_lo: NDArray, out_hi: NDArray,
+                  jumps: NDArray | None) -> None:
+        """Evaluate the boxes ``(N, n)`` instruction by instruction into ``out_lo``,
+        ``out_hi`` ``(N, m)``, and OR the possible jumps into ``jumps`` ``(N,)`` if given."""
         n_box = lo_in.shape[0]
         columns_lo: list[Any] = []
         columns_hi: list[Any] = []
@@ -915,32 +925,25 @@ class IntervalFunction:
             else:
                 columns_lo.append(np.ascontiguousarray(lo_in[:, j]))
                 columns_hi.append(np.ascontiguousarray(hi_in[:, j]))
-        out_lo = np.zeros((n_box, self.n_out))
-        out_hi = np.zeros((n_box, self.n_out))
-        jumps = np.zeros(n_box, dtype=bool)
         wl: list[Any] = [None] * self._work_size
         wh: list[Any] = [None] * self._work_size
-        with np.errstate(all="ignore"):
-            for kind, fun, a, b, o, jump in self._program:
-                if kind == _BINARY:
-                    if track_jumps and jump is not None:
-                        jumps |= jump(wl[a], wh[a], wl[b], wh[b])
-                    wl[o], wh[o] = fun(wl[a], wh[a], wl[b], wh[b])
-                elif kind == _UNARY:
-                    if track_jumps and jump is not None:
-                        jumps |= jump(wl[a], wh[a])
-                    wl[o], wh[o] = fun(wl[a], wh[a])
-                elif kind == _INPUT:
-                    wl[o] = columns_lo[a]
-                    wh[o] = columns_hi[a]
-                elif kind == _CONST:
-                    wl[o], wh[o] = fun
-                else:  # _OUTPUT
-                    out_lo[:, b] = wl[a]
-                    out_hi[:, b] = wh[a]
-        if single:
-            return out_lo[0], out_hi[0], bool(~jumps[0])
-        return out_lo, out_hi, ~jumps
+        for kind, fun, a, b, o, jump in self._program:
+            if kind == _BINARY:
+                if jumps is not None and jump is not None:
+                    jumps |= jump(wl[a], wh[a], wl[b], wh[b])
+                wl[o], wh[o] = fun(wl[a], wh[a], wl[b], wh[b])
+            elif kind == _UNARY:
+                if jumps is not None and jump is not None:
+                    jumps |= jump(wl[a], wh[a])
+                wl[o], wh[o] = fun(wl[a], wh[a])
+            elif kind == _INPUT:
+                wl[o] = columns_lo[a]
+                wh[o] = columns_hi[a]
+            elif kind == _CONST:
+                wl[o], wh[o] = fun
+            else:  # _OUTPUT
+                out_lo[:, b] = wl[a]
+                out_hi[:, b] = wh[a]
 
 
 class _Schedule:
@@ -956,10 +959,10 @@ class _Schedule:
     :meth:`IntervalFunction._evaluate_each`.  Registers are reused once a value is dead.
     """
 
-    def __init__(self, program: Sequence[tuple[int, Any, int, int, int, Any]], n_in: int):
-        # Values: ("in", j) inputs, ("const", pair) constants, ("op", ...) results.
+    def __init__(self, program: Sequence[tuple[int, Any, int, int, int, Any]]) -> None:
+        # Values (ids 0, 1, ...): inputs, constants (folded ones too) and operation results.
         register: dict[int, int] = {}  # work register -> value id
-        kinds: list[str] = []
+        count = 0
         constants: dict[int, Pair] = {}
         inputs: dict[int, int] = {}  # value id -> input entry
         level: list[int] = []
@@ -970,13 +973,12 @@ class _Schedule:
                 if kind == _OUTPUT:
                     outputs.append((register[a], b))
                     continue
-                value = len(kinds)
+                value = count
+                count += 1
                 if kind == _INPUT:
-                    kinds.append("in")
                     inputs[value] = a
                     level.append(0)
                 elif kind == _CONST:
-                    kinds.append("const")
                     constants[value] = fun
                     level.append(0)
                 else:
@@ -986,11 +988,9 @@ class _Schedule:
                         # Folded: the rule on the scalar enclosures, as the one-by-one
                         # evaluation would compute it every time.
                         pair = fun(*[e for x in args for e in constants[x]])
-                        kinds.append("const")
                         constants[value] = (np.float64(pair[0]), np.float64(pair[1]))
                         level.append(0)
                     else:
-                        kinds.append("op")
                         level.append(1 + max(level[x] for x in args))
                         operations.append((value, fun, args, jump))
                 register[o] = value
@@ -1022,14 +1022,13 @@ class _Schedule:
             slot[value] = len(slot)
         for value in grouped_constants:
             slot[value] = len(slot)
-        pinned = len(slot)
         free: list[int] = []
-        size = pinned
+        size = len(slot)  # inputs and grouped constants keep their registers
         dying: dict[int, list[int]] = {}
         for value, index in last_use.items():
-            if kinds[value] == "op":
+            if value not in inputs and value not in constants:
                 dying.setdefault(index, []).append(value)
-        self.steps: list[tuple[Any, Any, Any, Any, Any, bool]] = []
+        self.steps: list[tuple[Any, Any, Any, Any, bool]] = []
         for index, (_, kind, fun, members, jump) in enumerate(order):
             outs = []
             for value, _ in members:
@@ -1043,14 +1042,13 @@ class _Schedule:
                 arity = len(members[0][1])
                 arg_slots = tuple(np.array([slot[args[i]] for _, args in members], dtype=np.intp)
                                   for i in range(arity))
-                self.steps.append((fun, arg_slots, np.array(outs, dtype=np.intp),
-                                   None, None, True))
+                self.steps.append((fun, arg_slots, np.array(outs, dtype=np.intp), None, True))
             else:
                 (_, args), = members
                 # Scalar constants stay scalars for the rules that treat them specially.
                 refs = tuple(("c", constants[x]) if x in constants else ("r", slot[x])
                              for x in args)
-                self.steps.append((fun, refs, outs[0], jump, None, False))
+                self.steps.append((fun, refs, outs[0], jump, False))
             for value in dying.get(index, ()):
                 free.append(slot[value])
         self.size = size
@@ -1073,7 +1071,7 @@ class _Schedule:
         for row, (cl, ch) in self.constant_rows:
             lo[row] = cl
             hi[row] = ch
-        for fun, args, outs, jump, _, grouped in self.steps:
+        for fun, args, outs, jump, grouped in self.steps:
             if grouped:
                 if len(args) == 1:
                     rl, rh = fun(lo[args[0]], hi[args[0]])
