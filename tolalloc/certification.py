@@ -54,7 +54,7 @@ from .proof import (
     vector_worst_case_bounds_centred,
     with_parts,
 )
-from .proof.reach import rotation_error_bounds
+from .proof.reach import RotationStage, rotation_error_bounds
 from .serial import invariant_motion, rotation_component, rotation_stages
 
 __all__ = [
@@ -514,8 +514,8 @@ def certify(
     lines
         What to prove, with the search's best values as incumbents.
     relative_tolerance
-        Stop when the bound is within this share of the limit (of the value, without one)
-        above the best value found. [-]
+        Stop when the bound is within this share of the larger of the limit and the best
+        value found (of the value, without a limit) above that value. [-]
     max_boxes
         Box budget per output.
 
@@ -588,33 +588,60 @@ def _reach(model: ErrorModel, box: WorkspaceBox, tolerances: NDArray, targets: l
            relative_tolerance: float) -> dict[Target, _Found]:
     """The rotation errors of a serial chain (:mod:`tolalloc.proof.reach`), bounded over the
     whole workspace at once: the targets whose bound meets the stopping rule (within the
-    tolerance of the best value found, or below the limit)."""
-    reads: dict[Target, str] = {}
-    for target in targets:
-        how = rotation_component(model, target.component)
-        if target.method == "worst-case" and how is not None:
-            reads[target] = how
+    tolerance of the best value found, or below the limit). The norm and the coordinates are
+    propagated once each, with the smallest room any of their targets allows."""
+    reads = {t: how for t in targets if t.method == "worst-case"
+             and (how := rotation_component(model, t.component)) is not None}
     if not reads:
         return {}
     stages = rotation_stages(model, box, tolerances, targets[0].component.output)
+    rooms = {t: relative_tolerance * _reference(incumbent[t][0], limits.get(t)) for t in reads}
     found: dict[Target, _Found] = {}
-    for target, how in reads.items():
-        best, pose = incumbent[target]
-        reference = limits.get(target, max(best, 1e-300))
-        room = relative_tolerance * reference
-        if target in limits and best <= limits[target]:
-            room = max(room, limits[target] - best)  # below the limit serves as well
-        bounds = rotation_error_bounds(stages, REACH_SHARE * room,
-                                       coordinates=how != "norm")
-        if bounds is None:
-            continue
-        bound = bounds.norm if how == "norm" else bounds.coordinates["xyz".index(how)]
-        bound = max(bound, best)
-        if bound - best <= relative_tolerance * reference or (
-                target in limits and bound <= limits[target]):
-            found[target] = _Found(bound, np.asarray(pose, dtype=float).copy(), float(best), 0,
-                                   "reachable set")
+    for coordinates in (False, True):
+        group = {t: how for t, how in reads.items() if (how != "norm") == coordinates}
+        if group:
+            found |= _reach_group(stages, group, incumbent, limits, rooms, coordinates)
     return found
+
+
+def _reach_group(stages: list[RotationStage], reads: dict[Target, str],
+                 incumbent: dict[Target, tuple[float, NDArray]], limits: dict[Target, float],
+                 rooms: dict[Target, float], coordinates: bool) -> dict[Target, _Found]:
+    """The norm's targets, or the coordinates', from one propagation with the smallest room.
+
+    When a bound misses its room only because the best value found lies below the true
+    maximum (the bound less the polygons' excess, a value the relaxation may reach, is already
+    above it), the propagation is made once more with the budget that is left.
+    """
+    least = min(rooms[t] for t in reads)
+    budget = REACH_SHARE * least
+    found: dict[Target, _Found] = {}
+    for _ in range(2):
+        reach = rotation_error_bounds(stages, budget, coordinates=coordinates)
+        if reach is None:
+            return found
+        shortfall = 0.0
+        for target, how in reads.items():
+            best, pose = incumbent[target]
+            value = reach.norm if how == "norm" else reach.coordinates["xyz".index(how)]
+            bound = max(value, best)
+            if bound - best <= rooms[target] or (target in limits and bound <= limits[target]):
+                found[target] = _Found(bound, np.asarray(pose, dtype=float).copy(),
+                                       float(best), 0, "reachable set")
+            else:
+                shortfall = max(shortfall, value - reach.excess - best)
+        missing = [t for t in reads if t not in found]
+        budget = REACH_SHARE * (min(rooms[t] for t in missing) - shortfall) if missing else 0.0
+        if budget <= 0.1 * REACH_SHARE * least:
+            return found  # too little is left: the branch and bound takes the rest
+        reads = {t: reads[t] for t in missing}
+    return found
+
+
+def _reference(best: float, limit: float | None) -> float:
+    """What the stopping rule's relative tolerance is a share of: the larger of the limit and
+    the best value found (the value alone without a limit). [mm or rad]"""
+    return max(limit if limit is not None else 0.0, best, 1e-300)
 
 
 def _proof_key(
@@ -639,10 +666,10 @@ def _reusable(
 ) -> bool:
     """Whether an earlier proof of the same inputs (the exchange's next round, another case of
     a study with the same tolerances and another limit) serves under the present limits: it
-    meets the stopping rule (its bound within ``relative_tolerance`` of the limit above the
-    best value) and proves every limit."""
+    meets the stopping rule (its bound within ``relative_tolerance`` of the reference above
+    the best value, see :func:`_reference`) and proves every limit."""
     return all(
-        bound - value <= relative_tolerance * limits.get(t, max(value, 1e-300))
+        bound - value <= relative_tolerance * _reference(value, limits.get(t))
         and (t not in limits or bound <= limits[t])
         for t, (bound, _, value, _, _) in found.items()
     )
@@ -674,7 +701,7 @@ class _OutputProof:
             self.dependencies, self.enclosure = block_enclosure(model, box, self.rows,
                                                                 self.columns)
         self.local = [[self.rows.index(r) for r in t.component.rows] for t in self.targets]
-        self.references = np.array([limits.get(t, max(incumbent[t][0], 1e-300))
+        self.references = np.array([_reference(incumbent[t][0], limits.get(t))
                                     for t in self.targets])
         self.cover_key = CoverKey(tuple(self.rows), tuple(self.columns), box.key,
                                   tuple(self.targets))

@@ -43,13 +43,14 @@ import numpy as np
 
 from .rounding import FloatArray
 
-__all__ = ["ReachBounds", "RotationStage", "arc_polygon", "rotation_error_bounds"]
+__all__ = ["ReachBounds", "RotationStage", "arc_polygon", "reversed_stages",
+           "rotation_error_bounds"]
 
 #: Relative inflation of the bounds for rounding and the hull's precision [-] (of sum T_k).
 ROUNDING = 1e-9
 #: Largest number of points a stage may hold before its hull is taken; beyond it the
 #: propagation gives up (the caller falls back to the branch and bound).
-MAX_POINTS = 4_000_000
+MAX_POINTS = 12_000_000
 #: Sets with fewer points are not pruned (a hull costs more than it saves).
 PRUNE_FROM = 64
 
@@ -174,7 +175,11 @@ def rotation_error_bounds(stages: Sequence[RotationStage], budget: float, *,
 
     The rotations before the first deviation (from the base), and the union over that stage's
     own angle, turn the whole error without changing its length (its segment lies along its
-    axis): the norm's bound leaves them out. The coordinates' bounds need them all.
+    axis): the norm's bound leaves them out. The coordinates' bounds need them all. The
+    length is also that of the error in the end frame, ``sum_k (R_(k+1) .. R_m)^T e_k T_k``:
+    the same stages from the tip to the base with their angles negated
+    (:func:`reversed_stages`). Alone, the norm is bounded in the order that leaves fewer
+    rotations to cover by polygons.
 
     Parameters
     ----------
@@ -191,6 +196,8 @@ def rotation_error_bounds(stages: Sequence[RotationStage], budget: float, *,
     ReachBounds or None
         None when a stage would hold more than :data:`MAX_POINTS` points.
     """
+    if not coordinates and _polygon_stages(reversed_stages(stages)) < _polygon_stages(stages):
+        stages = reversed_stages(stages)
     first = next((k for k, st in enumerate(stages) if st.deviation > 0), len(stages))
     if first == len(stages):  # no deviation at all
         return ReachBounds(0.0, (0.0, 0.0, 0.0), 0.0, 1)
@@ -219,6 +226,19 @@ def rotation_error_bounds(stages: Sequence[RotationStage], budget: float, *,
     return ReachBounds(norm, bounds, excess, largest)
 
 
+def reversed_stages(stages: Sequence[RotationStage]) -> list[RotationStage]:
+    """The chain read from the tip: its rotations in reverse order, angles negated (the
+    transposes), each with its own deviation."""
+    return [RotationStage(st.axis, -st.upper, -st.lower, st.deviation)
+            for st in reversed(stages)]
+
+
+def _polygon_stages(stages: Sequence[RotationStage]) -> int:
+    """Moving rotations after the first deviation: those the norm's bound covers by polygons."""
+    first = next((k for k, st in enumerate(stages) if st.deviation > 0), len(stages))
+    return sum(st.moves for st in stages[first + 1:])
+
+
 def _propagate(stages: Sequence[RotationStage], share: float, *,
                start: tuple[FloatArray, float, float, int] | None = None,
                prune_last: bool) -> tuple[FloatArray, float, float, int] | None:
@@ -226,11 +246,11 @@ def _propagate(stages: Sequence[RotationStage], share: float, *,
     (the set, its extent, the excess so far and the largest size) or from ``{0}``."""
     points, extent, excess, largest = start or (np.zeros((1, 3)), 0.0, 0.0, 1)
     for k in range(len(stages) - 1, -1, -1):
-        turned, stage_excess = _stage(points, stages[k], extent, share)
+        turned, stage_excess, radius = _stage(points, stages[k], extent, share)
         if turned is None:
             return None
         points = turned
-        excess = stage_excess + excess * _largest_radius(stages[k], extent, share)
+        excess = stage_excess + excess * radius
         extent += stages[k].deviation
         largest = max(largest, points.shape[0])
         if k > 0 or prune_last:
@@ -238,31 +258,32 @@ def _propagate(stages: Sequence[RotationStage], share: float, *,
     return points, extent, excess, largest
 
 
-def _largest_radius(stage: RotationStage, extent: float, share: float) -> float:
-    """The largest radius of the stage's polygon vertices (1 for a fixed rotation)."""
-    if not stage.moves:
-        return 1.0
-    pieces = _pieces(stage, extent, share)
-    return 1.0 / math.cos((stage.upper - stage.lower) / (2 * pieces))
-
-
 def _stage(points: FloatArray, stage: RotationStage, extent: float,
-           share: float) -> tuple[FloatArray | None, float]:
+           share: float) -> tuple[FloatArray | None, float, float]:
     """One stage: rotate the set by the polygon's vertices (or the fixed angle), add the
-    segment; the excess this stage's polygon adds. [rad]"""
+    segment; the excess this stage's polygon adds [rad] and its vertices' largest radius
+    (which scales the excess of the stages before it).
+
+    ``extent`` bounds the distance of the set from the stage's axis: the largest distance of
+    its points (the hull's), inflated for rounding, when smaller than the running sum.
+    """
     if stage.moves:
+        across = [i for i in range(3) if i != stage.axis]
+        radius = float(np.sqrt((points[:, across] ** 2).sum(axis=1)).max())
+        extent = min(extent, radius * (1 + 1e-12) + ROUNDING * extent)
         pieces = _pieces(stage, extent, share)
         c, s = arc_polygon(stage.lower, stage.upper, pieces)
-        stage_excess = (1.0 / math.cos((stage.upper - stage.lower) / (2 * pieces)) - 1) * extent
+        radius = 1.0 / math.cos((stage.upper - stage.lower) / (2 * pieces))
+        stage_excess = (radius - 1) * extent
     else:
         c, s = np.array([math.cos(stage.lower)]), np.array([math.sin(stage.lower)])
-        stage_excess = 0.0
+        stage_excess, radius = 0.0, 1.0
     count = points.shape[0] * c.size * (2 if stage.deviation > 0 else 1)
     if count > MAX_POINTS:
-        return None, stage_excess
+        return None, stage_excess, radius
     rotated = np.einsum("vij,nj->vni", _rotations(stage.axis, c, s), points).reshape(-1, 3)
     if stage.deviation > 0:
         segment = np.zeros(3)
         segment[stage.axis] = stage.deviation
         rotated = np.concatenate([rotated + segment, rotated - segment])
-    return rotated, stage_excess
+    return rotated, stage_excess, radius
