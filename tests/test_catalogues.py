@@ -200,7 +200,7 @@ def test_iso286_row_is_a_fresh_copy() -> None:
 
 
 def test_iso286_table_json_shape() -> None:
-    """Spec section 5 `catalogue iso286` for size 200, values of ISO 286-1 Table 1 row 180–250."""
+    """`catalogue iso286 --json` for size 200, values of ISO 286-1 Table 1 row 180–250."""
     table = iso286_table(200)
     assert table == {
         "catalogue": "iso286",
@@ -539,7 +539,7 @@ def test_iso492_unknown_class_in_lookup() -> None:
 
 
 def test_iso492_table_bore_15() -> None:
-    """Spec section 5 `catalogue iso492 --bore 15`, values of NSK Table 8.2.1 row 10–18."""
+    """`catalogue iso492 --bore 15 --json`, values of NSK Table 8.2.1 row 10–18."""
     table = iso492_table(15)
     assert table == {
         "catalogue": "iso492",

@@ -1,8 +1,8 @@
-"""Every problem file of problems/ through the command line, and the commands' JSON contract.
+"""Every problem file of problems/ through the command line, and the keys of the commands' JSON.
 
-Independent references: the user contract /work/shared/spec/problem-format.md, §4 (commands,
-FILE optional = the built-in femoral-neck problem, exit codes) and §5 (the JSON keys that
-scripts rely on); the paper's closed form eq. 13 (/work/shared/spec/paper.md) for the
+Independent references: docs/reference.md, "Commands" (FILE optional = the built-in
+femoral-neck problem; exit codes) and "JSON output" (the keys that scripts rely on); the
+paper's closed form eq. 13 (Huang, Hu, Liu, Xu; docs/reference.md, "The paper") for the
 sensitivity at a pose given with --at; ISO 286-1 Table 1 and ISO 492 (NSK CAT.No.E1102e
 Table 8.2.1) for the catalogue values at 200 mm and a 15 mm bore.
 """
@@ -23,7 +23,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def is_study(path: Path) -> bool:
-    """Spec §3: a study file names its problem file (`problem = "FILE"`) and has [[sweep]]."""
+    """A study file names its problem file (`problem = "FILE"`) and has [[sweep]]."""
     data = tomllib.loads(path.read_text(encoding="utf-8"))
     return isinstance(data.get("problem"), str) or "sweep" in data
 
@@ -48,20 +48,20 @@ def assert_clean(result, code: int = 0) -> None:
 
 
 def json_of(result) -> dict:
-    """The single JSON document on stdout (spec §4: --json prints one document on stdout)."""
+    """The single JSON document on stdout (--json prints one document on stdout)."""
     document = json.loads(result.stdout)
     assert isinstance(document, dict)
     return document
 
 
 def test_problem_files_exist() -> None:
-    """problems/ holds at least the femoral-neck problem of spec §1 (the glob is not empty)."""
+    """problems/ holds at least the femoral-neck problem (the glob is not empty)."""
     assert "femoral_neck.toml" in IDS
 
 
 @pytest.mark.parametrize("path", STUDY_FILES, ids=[p.name for p in STUDY_FILES])
 def test_study_files_name_a_valid_problem(path: Path) -> None:
-    """Spec §3: a study's `problem` is relative to the study file; that problem checks (exit 0)
+    """A study's `problem` is relative to the study file; that problem checks (exit 0)
     and every sweep has a key and values."""
     data = tomllib.loads(path.read_text(encoding="utf-8"))
     problem = path.parent / data["problem"]
@@ -108,7 +108,7 @@ def test_check(path: Path) -> None:
 
 @pytest.mark.parametrize("path", PROBLEM_FILES, ids=IDS)
 def test_sensitivity(path: Path) -> None:
-    """Spec §4-5: `sensitivity FILE --json` = {"at": {PARAM: value}, "sensitivities":
+    """`sensitivity FILE --json` = {"at": {PARAM: value}, "sensitivities":
     {"OUTPUT.COMPONENT": {PARAM: d/dparam}}} with every parameter in "at"."""
     assert_clean(invoke("sensitivity", path))
     result = invoke("sensitivity", path, "--json")
@@ -133,7 +133,7 @@ def test_sensitivity(path: Path) -> None:
 
 @pytest.mark.parametrize("path", PROBLEM_FILES, ids=IDS)
 def test_analyze(path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """Spec §4-5: `analyze FILE --json` has "tolerances" and "results" with the §5 keys,
+    """`analyze FILE --json` has "tolerances" and "results" with the documented keys,
     contributions summing to 1, the limit of each requirement; `analyze FILE` prints the table
     (exit 0). The table run reuses the JSON run's computation (the analysis is the slow part)."""
     import tolalloc.analysis
@@ -180,7 +180,7 @@ def test_analyze(path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
 
 
 def test_check_without_file_uses_the_builtin_problem() -> None:
-    """Spec §4: FILE may be left out; the built-in femoral-neck problem (spec §1) is used."""
+    """FILE may be left out; the built-in femoral-neck problem is used."""
     result = invoke("check")
     assert_clean(result)
     assert "Femoral-neck navigation robot" in result.output
@@ -228,14 +228,14 @@ def test_sensitivity_at_changes_the_pose() -> None:
     ids=["unknown-parameter", "no-equals", "no-name", "no-value", "not-a-value", "wrong-kind"],
 )
 def test_sensitivity_bad_at_exits_2(value: str, expected: str) -> None:
-    """Spec §4: invalid usage exits 2 with a message naming what is wrong, no traceback."""
+    """Invalid usage exits 2 with a message naming what is wrong, no traceback."""
     result = invoke("sensitivity", "--at", value)
     assert_clean(result, 2)
     assert expected in result.output.replace("\n", ""), result.output
 
 
 def test_catalogue_iso286_json() -> None:
-    """Spec §5 keys; ISO 286-1 Table 1 at 200 mm (over 180 up to 250): IT6 = 29 um, IT01 = 2."""
+    """The documented keys; ISO 286-1 Table 1 at 200 mm (over 180 up to 250): IT6 = 29, IT01 = 2."""
     result = invoke("catalogue", "iso286", "--size", "200", "--json")
     assert_clean(result)
     document = json_of(result)
@@ -252,7 +252,7 @@ def test_catalogue_iso286_json() -> None:
 
 
 def test_catalogue_iso492_json() -> None:
-    """Spec §5 keys; ISO 492 inner ring, bore over 10 up to 18 mm: Kia normal 10, class 6 7,
+    """The documented keys; ISO 492 inner ring, bore over 10 up to 18 mm: Kia normal 10, class 6 7,
     class 5 4, class 4 2.5, class 2 1.5 um (NSK CAT.No.E1102e Table 8.2.1)."""
     result = invoke("catalogue", "iso492", "--bore", "15", "--json")
     assert_clean(result)
@@ -274,7 +274,7 @@ def test_catalogue_iso492_json() -> None:
     ids=["iso286-size-outside", "iso492-bore-outside", "missing-file"],
 )
 def test_invalid_input_exits_2(arguments: tuple[str, ...]) -> None:
-    """Spec §4: invalid input exits 2 with a message and no traceback."""
+    """Invalid input exits 2 with a message and no traceback."""
     result = invoke(*arguments)
     assert_clean(result, 2)
     assert "error" in result.output

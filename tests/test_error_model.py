@@ -2,13 +2,13 @@
 
 Independent references, one per test group (each test's docstring names its own):
 
-- the paper's closed forms, eq. 13-14 of /work/shared/spec/paper.md (differential transform of
-  chains E and F of the femoral-neck robot);
+- the paper's closed forms, eq. 13-14 of Huang, Hu, Liu, Xu (docs/reference.md, "The paper"):
+  the differential transforms of chains E and F of the femoral-neck robot;
 - a nonlinear forward kinematics written here with numpy 4x4 matrices, differentiated by central
-  finite differences, for every output kind of spec §2 ("Outputs and their components");
-- the paper's tolerance vector DeltaA (paper.md, "Data"), read in mm and deg;
+  finite differences, for every output kind (docs/reference.md, "Outputs");
+- the paper's tolerance vector DeltaA (the paper's section 4), read in mm and deg;
 - brute force over the 2^n vertices of the deviation box for the exact vector worst case
-  (spec §2 "Error of a component");
+  (docs/reference.md, "The error model");
 - dense sampling and a closed form for the workspace maximum of a planar 2R arm.
 """
 
@@ -54,7 +54,7 @@ def component(model: ErrorModel, label: str):
 
 
 def closed_form_twists(q: dict[str, float]) -> tuple[np.ndarray, np.ndarray]:
-    """Eq. 13 (chain E) and eq. 14 (chain F) of paper.md as 6 x 9 matrices.
+    """Eq. 13 (chain E) and eq. 14 (chain F) of the paper as 6 x 9 matrices.
 
     Rows dx dy dz rx ry rz, columns la lb g1 b1 lc lz2 ly2 g2 b2; angles in rad, lengths mm.
     """
@@ -125,7 +125,7 @@ def test_twist_jacobian_equals_paper_closed_forms(femoral) -> None:
     ids=["nominal", "pose-1", "pose-2", "pose-3"],
 )
 def test_sensitivity_in_file_units_equals_closed_forms(femoral, at) -> None:
-    """Paper eq. 13-14 converted to the file's units (spec §5: output unit per parameter unit).
+    """Paper eq. 13-14 converted to the file's units (output unit per parameter unit).
 
     Length rows per angle parameter are mm/deg = (mm/rad) * pi/180; angle rows are deg/deg (or
     deg/mm, zero here), so they equal the rad/rad closed form.
@@ -220,7 +220,7 @@ def fmt(x: float) -> str:
 
 def random_expression(rng: np.random.Generator, kind: str, names: list[str],
                       factor: float) -> Expr:
-    """A random affine argument (spec §2 "Chains"), with its meaning computed alongside."""
+    """A random affine argument (a chain argument), with its meaning computed alongside."""
     p, q = (str(n) for n in rng.choice(names, size=2, replace=False))
     unit, amount = ("mm", 30.0) if kind == "length" else ("deg", 90.0)
     unit_value = amount * (1.0 if kind == "length" else DEG)
@@ -297,7 +297,7 @@ def random_problem(seed: int) -> RandomProblem:
                    ("ty", [Expr("-25 mm", {}, -25.0)])]
     used = {n for terms in chains.values() for t in terms if not isinstance(t, str)
             for a in t[1] for n in a.coefficients}
-    for n in names:  # every parameter must be used (spec §2)
+    for n in names:  # every parameter must be used
         if n not in used:
             chains["C"].append((("tz" if kinds[n] == "length" else "rx"),
                                 [Expr(n, {n: 1.0}, 0.0)]))
@@ -380,7 +380,7 @@ SEEDS = range(20)
 def test_jacobian_equals_finite_differences_of_independent_kinematics(seed: int) -> None:
     """AD Jacobian (internal mm, rad) vs central differences of a numpy 4x4 FK written here.
 
-    Every output kind of spec §2: point, frame (axial vector of dR R^T), line (change of the
+    Every output kind: point, frame (axial vector of dR R^T), line (change of the
     unit direction A->B), twist (dp - (dR R^T) p, and the frame part), distance; random chains
     with dh/mdh, insertions, affine arguments and unit strings, in random file units.
     """
@@ -413,7 +413,7 @@ def test_jacobian_equals_finite_differences_of_independent_kinematics(seed: int)
 
 @pytest.mark.parametrize("seed", [0, 1, 2, 3, 5, 6])
 def test_sensitivity_in_file_units_equals_finite_differences(seed: int) -> None:
-    """`sensitivity()` = FD of the independent FK, scaled to the file's units (spec §5).
+    """`sensitivity()` = FD of the independent FK, scaled to the file's units.
 
     d(row)/d(param) in file units = internal derivative * (param factor) / (row factor), with
     the factors from the units' definitions (mm per m = 1000, rad per arcmin = pi/10800, ...).
@@ -470,7 +470,7 @@ def test_baseline_tolerances_are_the_papers(femoral) -> None:
 
 
 def test_analyze_reports_the_papers_baseline(femoral) -> None:
-    """Paper §4 DeltaA is what `analyze` reports as "tolerances" (spec §5), in mm and deg."""
+    """Paper §4 DeltaA is what `analyze` reports as "tolerances", in mm and deg."""
     problem, _ = femoral
     document = analyze(problem).to_dict()
     assert list(document["tolerances"]) == list(TOLERANCED)
@@ -488,7 +488,7 @@ def brute_force_norm(columns: np.ndarray, tolerances: np.ndarray) -> float:
 
 @pytest.mark.parametrize("label", ["entry.norm", "exit.norm", "axis.angle"])
 def test_vector_worst_case_equals_vertex_brute_force(femoral, label: str) -> None:
-    """Spec §2: the vector worst case is the largest length over the deviation box, which a
+    """The vector worst case is the largest length over the deviation box, which a
     vertex attains (convex function); brute force over all 2^9 vertices at 12 seeded poses."""
     problem, model = femoral
     tolerances = baseline_tolerances(problem)
@@ -501,7 +501,7 @@ def test_vector_worst_case_equals_vertex_brute_force(femoral, label: str) -> Non
         columns = jacobian[k][list(comp.rows)]
         expected = brute_force_norm(columns, tolerances)
         assert worst[k] == pytest.approx(expected, rel=1e-10)
-        # the cheap bound sum_j |J_j| t_j is not the answer (spec §2); it is never below it
+        # the cheap bound sum_j |J_j| t_j is not the answer; it is never below it
         assert np.sum(np.linalg.norm(columns, axis=0) * tolerances) >= expected * (1 - 1e-12)
         assert rss[k] == pytest.approx(
             math.sqrt(float(np.sum(np.linalg.norm(columns, axis=0) ** 2 * tolerances**2))),
@@ -509,7 +509,7 @@ def test_vector_worst_case_equals_vertex_brute_force(femoral, label: str) -> Non
 
 
 def test_scalar_worst_case_is_the_absolute_sum(femoral) -> None:
-    """Spec §2: a scalar component's worst case is sum_j |J_ij| t_j (brute force over vertices)."""
+    """A scalar component's worst case is sum_j |J_ij| t_j (brute force over vertices)."""
     problem, model = femoral
     tolerances = baseline_tolerances(problem)
     points = random_femoral_points(problem, 5, seed=11)
@@ -596,7 +596,7 @@ def test_arm_closed_form_matches_the_model() -> None:
 
 @pytest.mark.parametrize("label", ["tip.y", "tip.norm"])
 def test_workspace_worst_case_is_found_between_grid_points(arm_analysis, label: str) -> None:
-    """Spec §2: the workspace worst case is the maximum over the whole box, not the grid:
+    """The workspace worst case is the maximum over the whole box, not the grid:
     analyze's value >= the 600 x 600 dense-sample maximum - 1e-12, <= it + 1e-6, and equals
     the closed-form maximum 0.08 mm; the grid alone would give less."""
     problem, lines = arm_analysis

@@ -1,6 +1,6 @@
 """Tests of tolalloc.expressions, the affine arguments of chain transforms.
 
-Reference: the problem-format spec §2 "Chains" (arguments are affine expressions of parameters
+Reference: docs/reference.md, "Chains" (arguments are affine expressions of parameters
 and numbers: ``la``, ``-lz2``, ``la - lz2``, ``2*lc + 5``, ``30 mm``, ``90 deg``; nothing is
 evaluated as code) and the grammar in the module docstring. Expected coefficients and values
 are hand computations, written next to each case.
@@ -26,7 +26,7 @@ def _q(value: float, unit: str | None = None) -> Quantity:
 @pytest.mark.parametrize(
     ("text", "coefficients", "constants"),
     [
-        # spec §2 examples
+        # the documented examples
         ("la", {"la": 1}, []),
         ("-lz2", {"lz2": -1}, []),
         ("la - lz2", {"la": 1, "lz2": -1}, []),
@@ -91,7 +91,7 @@ def _q(value: float, unit: str | None = None) -> Quantity:
     ],
 )
 def test_valid_expressions(text: str, coefficients: dict, constants: list[Quantity]) -> None:
-    """Spec §2 "Chains" and the module grammar; expected results by hand (comments)."""
+    """docs/reference.md, "Chains", and the module grammar; expected results by hand (comments)."""
     affine = parse_affine(text)
     assert dict(affine.coefficients) == pytest.approx(coefficients)
     assert len(affine.coefficients) == len(coefficients)
@@ -147,7 +147,7 @@ def test_constant_and_evaluate_by_hand() -> None:
 
 
 def test_evaluate_wrong_kind() -> None:
-    """'30 mm' inside a rotation argument: a length where an angle is expected (spec §2)."""
+    """'30 mm' inside a rotation argument: a length where an angle is expected."""
     affine = parse_affine("g1 + 30 mm")
     with pytest.raises(ProblemError, match="'30 mm' is a length, but this value is an angle"):
         affine.evaluate({"g1": 0.0}, "angle", Units(), key="chains.E")
@@ -246,7 +246,7 @@ def test_unknown_unit_suggestion() -> None:
 
 @pytest.mark.parametrize("text", [5, None, ["la"], b"la"])
 def test_not_a_string(text: object) -> None:
-    """A chain argument is text in the problem file (spec §1)."""
+    """A chain argument is text in the problem file."""
     with pytest.raises(ProblemError, match="must be a string") as caught:
         parse_affine(text, key=KEY)  # type: ignore[arg-type]
     assert caught.value.key == KEY

@@ -4,15 +4,14 @@ Each case runs ``tolalloc`` as a real process (so that a hang is caught by a tim
 temporary directory and the output are the process's own), in a private working directory and
 a private ``TMPDIR``, with output to a pipe at 80 columns (the cases that only parse run
 in-process, in a thread with the same timeout, to keep the suite fast). It must exit with the
-README's code
-(2 for invalid input or usage) and one line on stderr naming the file or option and what is
-wrong, with no traceback, nothing written outside the output directory (the working
+documented code (2 for invalid input or usage) and one line on stderr naming the file or option
+and what is wrong, with no traceback, nothing written outside the output directory (the working
 directory is left as it was) and nothing left in the temporary directory.
 
-Independent references: the README's exit codes and its table of limits (1 MiB input files,
-1000-character arguments, 50 levels of nesting, 1000 transforms per chain, 1e12 as the largest
-magnitude, 1e7 search grid points, 1001 map points per variable, 100000 study cases, 4 jobs
-per CPU), ISO 286-1 (sizes up to 3150 mm) and ISO 492 (bores from 0.6 to 500 mm).
+Independent references: docs/reference.md, its exit codes and its table of limits (1 MiB input
+files, 1000-character arguments, 50 levels of nesting, 1000 transforms per chain, 1e12 as the
+largest magnitude, 1e7 search grid points, 1001 map points per variable, 100000 study cases, 4
+jobs per CPU), ISO 286-1 (sizes up to 3150 mm) and ISO 492 (bores from 0.6 to 500 mm).
 """
 
 from __future__ import annotations
@@ -120,7 +119,7 @@ def inside(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Sandbox:
 
 def assert_refused(sandbox: Sandbox, run: Run, *needles: str, before: set[str],
                    code: int = 2) -> str:
-    """The README's contract for a refused input; returns the message."""
+    """What a refused input must give (docs/reference.md, "Exit codes"); returns the message."""
     assert run.returncode == code, (run.returncode, run.stderr, run.stdout)
     assert "Traceback" not in run.stderr + run.stdout
     assert len(run.lines) == 1, run.stderr  # one line, whatever the width

@@ -2,8 +2,8 @@
 
 Independent references:
 
-- the paper's closed form of chain F's differential transform, eq. 14 of
-  /work/shared/spec/paper.md, times the baseline tolerances read from the problem file
+- the paper's closed form of chain F's differential transform, eq. 14 of Huang, Hu, Liu, Xu
+  (docs/reference.md, "The paper"), times the baseline tolerances read from the problem file
   (IT6 at the parameters' sizes: 29, 29, 22, 19, 19 um; 0.005 deg for every joint), for the
   signed map of Fig. 4;
 - analyze's workspace worst case of a problem variant whose only motion variables are the two

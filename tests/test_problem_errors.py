@@ -1,11 +1,11 @@
-"""Malformed problem files: every mistake is a ProblemError naming its key path (spec §2, §4).
+"""Malformed problem files: every mistake is a ProblemError naming its key path.
 
-Independent reference: the user contract /work/shared/spec/problem-format.md. Section 2 defines
-what a valid file is (values, parameters, tolerance classes, chains, outputs, requirements) and
-section 4 says that invalid input exits with code 2 and "the message names the file, the key
-path, what was found and what is expected, without a traceback". Each case below starts from a
+Independent reference: docs/reference.md. Its "Problem file" section defines what a valid file
+is (values, parameters, tolerance classes, chains, outputs, requirements) and "Exit codes" says
+that invalid input exits with code 2 and the message names the file, the key path, what was
+found and what is expected, without a traceback. Each case below starts from a
 valid base problem (checked valid by ``test_base_problem_is_valid``) and makes exactly one
-mistake; the expected key path is read off the contract's key structure (``parameters.NAME.KEY``,
+mistake; the expected key path is read off the documented key structure (``parameters.NAME.KEY``,
 ``tolerances.CLASS.KEY``, ``chains.NAME``, ``outputs.NAME.KIND``, ``requirements[INDEX].KEY``,
 ``units.KEY``, ``workspace.KEY``), and the suggestion is the valid name the misspelling is
 closest to.
@@ -299,7 +299,7 @@ assert len({m.id for m in MISTAKES}) == len(MISTAKES)
 
 
 def test_base_problem_is_valid() -> None:
-    """The base text is valid (spec §1-2), so each case's error comes from its one mistake."""
+    """The base text is valid, so each case's error comes from its one mistake."""
     problem = loads_problem(BASE)
     assert [p.name for p in problem.parameters] == ["la", "lb", "g1", "b1", "lc", "ld", "sleeve"]
     assert {p.tolerance.kind for p in problem.toleranced_parameters} == {
@@ -308,7 +308,7 @@ def test_base_problem_is_valid() -> None:
 
 
 def test_base_problem_checks_through_the_cli(tmp_path: Path) -> None:
-    """`tolalloc check` accepts the base text with exit code 0 (spec §4)."""
+    """`tolalloc check` accepts the base text with exit code 0."""
     path = tmp_path / "base.toml"
     path.write_text(BASE, encoding="utf-8")
     result = CliRunner().invoke(app, ["check", str(path)])
@@ -318,7 +318,7 @@ def test_base_problem_checks_through_the_cli(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("mistake", MISTAKES, ids=lambda m: m.id)
 def test_mistake_raises_problem_error(mistake: Mistake) -> None:
-    """Spec §4: the message names the key path and, for a misspelling, the nearest name."""
+    """The message names the key path and, for a misspelling, the nearest name."""
     with pytest.raises(ProblemError) as caught:
         loads_problem(mistake.text)
     message = str(caught.value)
@@ -330,7 +330,7 @@ def test_mistake_raises_problem_error(mistake: Mistake) -> None:
 
 @pytest.mark.parametrize("mistake", MISTAKES, ids=lambda m: m.id)
 def test_mistake_through_cli_check(mistake: Mistake, tmp_path: Path) -> None:
-    """Spec §4: `tolalloc check FILE` exits 2, names the file and key path, no traceback."""
+    """`tolalloc check FILE` exits 2, names the file and key path, no traceback."""
     path = tmp_path / "problem.toml"
     path.write_text(mistake.text, encoding="utf-8")
     result = CliRunner().invoke(app, ["check", str(path)])

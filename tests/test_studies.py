@@ -1,7 +1,7 @@
-"""Studies (spec §3, `tolalloc study`): expansion, stable ids, validation, resume, backends.
+"""Studies (`tolalloc study`): expansion, stable ids, validation, resume, backends.
 
-Independent references: the contract /work/shared/spec/problem-format.md §3 (study files, the
-journal's one JSON object a line per finished case) and §4 (exit codes); the answer of every
+Independent references: docs/reference.md, "Study files" (the journal's one JSON object a line
+per finished case) and "Exit codes"; the answer of every
 case is compared with `allocate` run directly on a problem file written with the case's values
 substituted textually (not through `set_dotted`).
 

@@ -1,7 +1,7 @@
 """Tests of tolalloc.units.
 
 References: the SI / ISO 80000-3 definitions of the units (1 in = 25.4 mm exactly,
-1° = π/180 rad, 1′ = π/10800 rad, 1″ = π/648000 rad) and the problem-format spec sections 1–2
+1° = π/180 rad, 1′ = π/10800 rad, 1″ = π/648000 rad) and docs/reference.md, "Units and values"
 (the ``[units]`` table, ``"VALUE UNIT"`` strings). Expected numbers are hand computations.
 """
 
@@ -54,7 +54,7 @@ def test_angle_unit_factors() -> None:
 
 
 def test_unit_tables_are_read_only() -> None:
-    """The tables are shared constants; mutating them must fail (spec: units are fixed)."""
+    """The tables are shared constants; mutating them must fail (units are fixed)."""
     with pytest.raises(TypeError):
         LENGTH_UNITS["ft"] = 304.8  # type: ignore[index]
     with pytest.raises(TypeError):
@@ -63,13 +63,13 @@ def test_unit_tables_are_read_only() -> None:
 
 @pytest.mark.parametrize("unit", list(EXPECTED_LENGTH))
 def test_unit_kind_length(unit: str) -> None:
-    """Spec §1: mm, um, m, in are length units (µm as the micro-sign spelling of um)."""
+    """mm, um, m, in are length units (µm as the micro-sign spelling of um)."""
     assert unit_kind(unit) == "length"
 
 
 @pytest.mark.parametrize("unit", list(EXPECTED_ANGLE))
 def test_unit_kind_angle(unit: str) -> None:
-    """Spec §1: deg, rad, mrad, urad, arcmin, arcsec are angle units."""
+    """deg, rad, mrad, urad, arcmin, arcsec are angle units."""
     assert unit_kind(unit) == "angle"
 
 
@@ -87,7 +87,7 @@ def test_greek_mu_is_the_micro_sign() -> None:
      ("radd", "rad"), ("furlong", None), ("", None)],
 )  # fmt: skip
 def test_unit_kind_unknown(unit: str, suggestion: str | None) -> None:
-    """Only the units of spec §1 exist; units are case-sensitive; a close one is suggested."""
+    """Only the documented units exist; units are case-sensitive; a close one is suggested."""
     with pytest.raises(ProblemError) as caught:
         unit_kind(unit, key="units.length")
     assert caught.value.key == "units.length"
@@ -98,7 +98,7 @@ def test_unit_kind_unknown(unit: str, suggestion: str | None) -> None:
 @pytest.mark.parametrize(
     ("units", "length", "angle"),
     [
-        (Units(), 1.0, math.pi / 180),  # spec §1 defaults: mm and deg
+        (Units(), 1.0, math.pi / 180),  # the defaults: mm and deg
         (Units("um", "rad"), 1e-3, 1.0),
         (Units("m", "arcsec"), 1000.0, math.pi / 648000),
         (Units("in", "mrad"), 25.4, 1e-3),
@@ -143,7 +143,7 @@ def test_units_bad_kind_is_a_programming_error() -> None:
 
 
 def test_units_from_mapping() -> None:
-    """Spec §1 `[units]` table: length = "mm", angle = "deg"; missing keys keep the defaults."""
+    """The `[units]` table: length = "mm", angle = "deg"; missing keys keep the defaults."""
     assert Units.from_mapping({"length": "mm", "angle": "deg"}) == Units()
     assert Units.from_mapping({}) == Units("mm", "deg")
     assert Units.from_mapping(None) == Units()
@@ -168,7 +168,7 @@ def test_units_from_mapping() -> None:
 def test_units_from_mapping_errors(
     mapping: dict, key: str, suggestion: str | None, text: str
 ) -> None:
-    """Spec §4 exit code 2: the message names the key path, what was found and expected."""
+    """Exit code 2: the message names the key path, what was found and expected."""
     with pytest.raises(ProblemError) as caught:
         Units.from_mapping(mapping)
     error = caught.value
@@ -179,7 +179,7 @@ def test_units_from_mapping_errors(
 
 
 def test_units_from_mapping_not_a_table() -> None:
-    """Spec §1: `[units]` is a table, not a string."""
+    """`[units]` is a table, not a string."""
     with pytest.raises(ProblemError) as caught:
         Units.from_mapping("mm", key="units")  # type: ignore[arg-type]
     assert caught.value.key == "units"
@@ -209,10 +209,10 @@ def test_units_constructor_validates() -> None:
 @pytest.mark.parametrize(
     ("raw", "value", "unit"),
     [
-        (30, 30.0, None),  # spec §2: a bare number is in the file's units
+        (30, 30.0, None),  # a bare number is in the file's units
         (2.5, 2.5, None),
         (-7, -7.0, None),
-        ("30 mm", 30.0, "mm"),  # spec §2 examples
+        ("30 mm", 30.0, "mm"),  # the documented examples
         ("0.005 deg", 0.005, "deg"),
         ("18 arcsec", 18.0, "arcsec"),
         ("5 um", 5.0, "um"),
@@ -228,7 +228,7 @@ def test_units_constructor_validates() -> None:
     ],
 )
 def test_parse_quantity(raw: object, value: float, unit: str | None) -> None:
-    """Spec §2 "Values": numbers and "VALUE UNIT" strings."""
+    """Values: numbers and "VALUE UNIT" strings."""
     quantity = parse_quantity(raw)
     assert quantity == Quantity(value, unit)
     assert type(quantity.value) is float
@@ -262,7 +262,7 @@ def test_parse_quantity(raw: object, value: float, unit: str | None) -> None:
     ],
 )
 def test_parse_quantity_errors(raw: object, text: str) -> None:
-    """Anything but a finite number or a "VALUE UNIT" string (spec §2) is an input error."""
+    """Anything but a finite number or a "VALUE UNIT" string is an input error."""
     with pytest.raises(ProblemError) as caught:
         parse_quantity(raw, key="parameters.la.value")
     error = caught.value
@@ -342,7 +342,7 @@ def test_quantity_to_internal() -> None:
     ],
 )
 def test_quantity_wrong_kind(quantity: Quantity, kind: str, text: str) -> None:
-    """Spec §2: a parameter is a length or an angle; a unit of the other kind is an error."""
+    """A parameter is a length or an angle; a unit of the other kind is an error."""
     with pytest.raises(ProblemError) as caught:
         quantity.to_internal(kind, Units(), key="parameters.g1.value")  # type: ignore[arg-type]
     assert text in str(caught.value)

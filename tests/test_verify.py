@@ -11,7 +11,7 @@ Independent references, one per test group:
 - scipy.spatial.transform.Rotation (rotation vectors) and scipy.linalg.expm / logm (matrix
   exponential and logarithm of twists) for the SO(3) and SE(3) logarithms;
 - the Wilson score interval's textbook value for 8 successes in 10 trials (0.4902, 0.9433);
-- the documented exit codes (README, "Exit codes": 0 success, 2 invalid input, 4 a check
+- the documented exit codes (docs/reference.md, "Exit codes": 0 success, 2 invalid input, 4 a check
   failed).
 """
 

@@ -3,7 +3,7 @@
 Each bound keeps a mistake (a runaway value, a file that is not a file, a grid too fine to
 compute) from becoming an out-of-memory, a hang or an overflow deep inside the numbers. Going
 past one is an input error (exit 2) whose message names the file or option and the bound. The
-README lists them with these values.
+docs/reference.md lists them with these values.
 """
 
 from __future__ import annotations

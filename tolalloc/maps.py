@@ -124,7 +124,7 @@ class ErrorMap:
         return {self.x: float(self.x_values[k]), self.y: float(self.y_values[i])}
 
     def to_dict(self) -> dict[str, Any]:
-        """The ``map`` JSON of the contract (spec §5), plus units, limits and the fixed pose."""
+        """The ``map --json`` document: extremes of every component, units, limits, fixed pose."""
         problem = self.problem
         return {
             "problem": problem.name,

@@ -1,10 +1,11 @@
 """Studies: many allocations of one problem with swept values, resumable and in parallel.
 
-A study file (spec §3) names a problem file, a mode, how the sweeps combine (``product`` or
-``zip``) and the ``[[sweep]]`` keys with their values. Every combination is a *case* with a
-stable id: the first 12 hex digits of the sha256 of the canonical JSON of its sorted
-``[key, value]`` pairs (numbers as floats, so ``20`` and ``20.0`` are one case). The order of
-the sweeps in the file therefore does not change the ids, and a re-run recognises its cases.
+A study file (docs/reference.md, "Study files") names a problem file, a mode, how the sweeps
+combine (``product`` or ``zip``) and the ``[[sweep]]`` keys with their values. Every
+combination is a *case* with a stable id: the first 12 hex digits of the sha256 of the
+canonical JSON of its sorted ``[key, value]`` pairs (numbers as floats, so ``20`` and ``20.0``
+are one case). The order of the sweeps in the file therefore does not change the ids, and a
+re-run recognises its cases.
 
 Output directory (default ``reports/<study name>/``):
 
