@@ -3,10 +3,10 @@
 Independent references: the JSON Schema 2020-12 meta-schema (shipped by the ``jsonschema``
 library, which also does every validation here: none of its code is tolalloc's), and the parser
 itself (``parse_problem``, ``parse_study``), whose checks are hand-written code. Every file of
-problems/, the built-in problem, the README's TOML examples, the error tests' base problem and
-imported URDFs validate; structural mistakes generated from them by hypothesis (an unknown key,
-a value of the wrong type, a required key left out, a name outside its allowed values) are
-rejected by both the parser and the schema.
+problems/, the built-in problem, the TOML examples of the README and docs/reference.md, the
+error tests' base problem and imported URDFs validate; structural mistakes generated from them
+by hypothesis (an unknown key, a value of the wrong type, a required key left out, a name
+outside its allowed values) are rejected by both the parser and the schema.
 """
 
 from __future__ import annotations
@@ -52,8 +52,10 @@ PROBLEMS = ROOT / "problems"
 
 
 def readme_examples() -> list[dict[str, Any]]:
-    """The README's TOML blocks (the problem example and the study example)."""
-    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    """The TOML blocks of the README and of docs/reference.md (whole problem and study files;
+    the fragments there are ``text`` blocks)."""
+    text = "".join((ROOT / name).read_text(encoding="utf-8")
+                   for name in ("README.md", "docs/reference.md"))
     return [tomllib.loads(block) for block in re.findall(r"```toml\n(.*?)```", text, re.S)]
 
 
@@ -68,7 +70,7 @@ def corpus() -> list[tuple[str, dict[str, Any]]]:
              for p in sorted(PROBLEMS.glob("*.toml"))]
     files.append(("builtin", tomllib.loads((ROOT / "tolalloc" / "data" / "femoral_neck.toml")
                                             .read_text(encoding="utf-8"))))
-    files += [(f"README[{i}]", data) for i, data in enumerate(readme_examples())]
+    files += [(f"docs[{i}]", data) for i, data in enumerate(readme_examples())]
     files.append(("test_problem_errors.BASE", tomllib.loads(BASE)))
     urdf = ROOT / "tests" / "data" / "urdf"
     files.append(("panda import", tomllib.loads(import_urdf(urdf / "panda.urdf", "panda_link0",
@@ -109,7 +111,7 @@ def test_schema_is_valid_against_the_2020_12_meta_schema(kind: str) -> None:
 
 @pytest.mark.parametrize(("name", "data"), CORPUS, ids=[name for name, _ in CORPUS])
 def test_every_valid_file_validates(name: str, data: dict[str, Any]) -> None:
-    """problems/, the built-in problem, the README's examples, the error tests' base and an
+    """problems/, the built-in problem, the documents' examples, the error tests' base and an
     imported URDF: accepted by the parser and by the schema."""
     assert parser_accepts(data), name
     errors = [f"{list(e.path)}: {e.message}"
