@@ -160,8 +160,8 @@ def test_infeasible_problem_exits_3_with_the_least_reachable_error(tmp_path):
 
 
 def test_allocate_json_has_the_documented_keys():
-    """The JSON keys of `allocate --json` (README, "JSON documents"); certified true only with
-    every bound within its limit."""
+    """The JSON keys of `allocate --json` (docs/reference.md, "JSON output"); certified true
+    only with every bound within its limit."""
     result = CliRunner().invoke(app, ["allocate", "--json"])
     assert result.exit_code == 0, result.output
     document = json.loads(result.output)

@@ -1,10 +1,11 @@
 """Golden answers of the flagship, computed fresh: what `tolalloc allocate` and `analyze` say.
 
 Reference values: the allocation and analysis of the femoral-neck robot as published in the
-README (total cost 34.6 against the baseline's 36.5; the baseline misses exit.norm with
-0.07382 mm against 0.06 mm). The catalogue values behind them are independent of tolalloc:
-ISO 286-1 IT5 = 20 um at 180-250 mm, 13 um at 50-80 mm, IT6 = 22 um at 80-120 mm; ISO 492
-Kia = 10 um (normal) and 7 um (class 6) at a 15 mm bore, over the 30 mm span in degrees.
+README and docs/reference.md (total cost 34.6 against the baseline's 36.5; the baseline misses
+exit.norm with 0.07382 mm against 0.06 mm). The catalogue values behind them are independent
+of tolalloc: ISO 286-1 IT5 = 20 um at 180-250 mm, 13 um at 50-80 mm, IT6 = 22 um at 80-120 mm;
+ISO 492 Kia = 10 um (normal) and 7 um (class 6) at a 15 mm bore, over the 30 mm span in
+degrees.
 A feasible but dearer allocation, or another choice, fails here.
 """
 

@@ -361,7 +361,7 @@ def test_killed_run_resumes_to_the_same_results(reference, study_dir):
 
 
 def test_study_json_output_and_cli_exit_code_with_failures(reference):
-    """A study that finishes with failed or infeasible cases exits with the README's code 5
+    """A study that finishes with failed or infeasible cases exits with code 5
     (scripts can tell), and prints one summary line counting them."""
     result = CliRunner().invoke(app, ["study", reference.study.source, "--out",
                                       str(reference.out), "--json"])
@@ -441,9 +441,10 @@ def run_cli(arguments: list[str], tmp: Path, **options) -> subprocess.CompletedP
 
 
 def test_every_case_infeasible_exits_5_with_the_journal_intact(tmp_path):
-    """README: a study that finishes with failed or infeasible cases exits with code 5 and a
-    summary line counting them; the journal holds every case, once, as a whole line. Run in a
-    private TMPDIR, which is empty afterwards (no tolalloc-jit-*, no pymp-*, nothing)."""
+    """docs/reference.md, "Exit codes": a study that finishes with failed or infeasible cases
+    exits with code 5 and a summary line counting them; the journal holds every case, once,
+    as a whole line. Run in a private TMPDIR, which is empty afterwards (no tolalloc-jit-*, no
+    pymp-*, nothing)."""
     path = write_study(tmp_path / "s", limits=[0.0001, 0.0002], spans=[20, 40], name="hopeless")
     tmp = tmp_path / "tmp"
     tmp.mkdir()

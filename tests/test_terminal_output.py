@@ -2,9 +2,9 @@
 an error is one line, `--json` is one clean document, and an unrelated output does not move
 a worst case.
 
-Independent references: the README (errors are one line; tables never cut an identifier;
-progress goes to stderr, `--json` prints one document on stdout), and the problem files
-themselves for the identifiers (every parameter, chain, output and `output.component` name).
+Independent references: docs/reference.md, "Commands" (errors are one line; tables never cut
+an identifier; progress goes to stderr, `--json` prints one document on stdout), and the problem
+files themselves for the identifiers (every parameter, chain, output and `output.component` name).
 """
 
 from __future__ import annotations

@@ -369,7 +369,7 @@ def test_two_link_import_is_exact_for_every_axis_kind() -> None:
 
 
 def test_uncommented_requirements_make_an_allocatable_problem() -> None:
-    """The README's step from import to allocation: uncommenting the written requirements gives
+    """The documented step from import to allocation: uncommenting the written requirements gives
     a valid problem limiting tip_point.norm (mm) and tip_frame.angle (deg)."""
     text = import_urdf(CASES[0].path, CASES[0].base, CASES[0].tip).text
     lines = [line[2:] if line.startswith(("# [[requirements]]", "# output", "# component",
@@ -401,7 +401,7 @@ def test_names_are_sanitised_and_distinct_and_continuous_joints_turn_full_circle
 
 
 def test_import_json_document_describes_the_joints() -> None:
-    """`import urdf --json`: the keys the README lists; the Panda's mimic finger follows the
+    """`import urdf --json`: the keys the reference lists; the Panda's mimic finger follows the
     off-path joint1, which is a motion variable; the problem text is what --out would write."""
     import json
 
