@@ -340,3 +340,13 @@ def test_the_readme_lists_every_example_and_benchmark() -> None:
     assert not [name for name in examples if f"`problems/{name}`" not in readme]
     benchmarks = [p.name for p in (ROOT / "tests" / "benchmarks").glob("bench_*.py")]
     assert not [name for name in benchmarks if f"tests/benchmarks/{name}" not in readme]
+
+
+def test_the_help_points_to_the_reference() -> None:
+    """`tolalloc --help` ends with the exit codes and where the reference is."""
+    result = CliRunner().invoke(cli.app, ["--help"], terminal_width=100)
+    assert result.exit_code == 0
+    text = " ".join(result.stdout.split())
+    assert "docs/reference.md" in text
+    codes = {value for name, value in vars(cli).items() if name.startswith("EXIT_")}
+    assert not [code for code in codes if not re.search(rf"\b{code}\b", text)]

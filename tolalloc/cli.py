@@ -90,6 +90,10 @@ app = typer.Typer(
     name="tolalloc",
     help="Least-cost manufacturing tolerances for kinematic chains, proven over the workspace.\n\n"
     "FILE may be left out: the femoral-neck robot built into the package is then used.",
+    epilog="Exit codes: 0 success, 1 internal error, 2 invalid input or usage, 3 requirements "
+    "that cannot be met, 4 a failed check (verify), 5 a study with failed cases, 130 and 143 "
+    "interrupted (Ctrl-C, SIGTERM). Every file key, option, JSON key and exit code is "
+    "described in docs/reference.md of the source repository.",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
