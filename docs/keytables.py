@@ -28,20 +28,7 @@ import sys
 from collections.abc import Iterator
 from pathlib import Path
 
-from tolalloc.fileformat import (
-    PROBLEM_FILE,
-    STUDY_FILE,
-    AnyOf,
-    Array,
-    Choice,
-    Cost,
-    Map,
-    Node,
-    Quantity,
-    Scalar,
-    Table,
-    Tagged,
-)
+from tolalloc import fileformat as ff
 
 REFERENCE = Path(__file__).resolve().parent / "reference.md"
 BLOCK = re.compile(r"(<!-- keys: (?P<id>.+?) -->\n)(?P<body>.*?)(<!-- /keys -->)", re.S)
@@ -51,9 +38,9 @@ def _number(value: float) -> str:
     return f"{value:g}"
 
 
-def holds(node: Node) -> str:
+def holds(node: ff.Node) -> str:
     """What a key holds, in a few words: its type, allowed values and range."""
-    if isinstance(node, Scalar):
+    if isinstance(node, ff.Scalar):
         text = {"string": "string", "number": "number", "integer": "integer",
                 "boolean": "boolean"}[node.type]
         if node.non_empty:
@@ -65,33 +52,33 @@ def holds(node: Node) -> str:
         if node.exclusive_minimum is not None:
             return f"{text} > {_number(node.exclusive_minimum)}"
         return text
-    if isinstance(node, Quantity):
+    if isinstance(node, ff.Quantity):
         return "value > 0" if node.positive else "value"
-    if isinstance(node, Choice):
+    if isinstance(node, ff.Choice):
         if node.catalogue == "iso286":
             return "ISO 286 grade"
         if node.catalogue == "iso492":
             return "ISO 492 class"
         return "one of " + ", ".join(f'`"{v}"`' for v in node.values)
-    if isinstance(node, Array) and isinstance(node.items, Choice) and node.items.values:
+    if isinstance(node, ff.Array) and isinstance(node.items, ff.Choice) and node.items.values:
         names = ", ".join(f'`"{v}"`' for v in node.items.values)
         return f"array of {_count(node)}names from {names}"
-    if isinstance(node, AnyOf):
+    if isinstance(node, ff.AnyOf):
         return " or ".join(dict.fromkeys(holds(option) for option in node.options))
-    if isinstance(node, Array):
+    if isinstance(node, ff.Array):
         return f"array of {_count(node)}{_plural(holds(node.items))}"
-    if isinstance(node, Map):
+    if isinstance(node, ff.Map):
         return f"table NAME = {holds(node.value)}"
-    if isinstance(node, Tagged):
+    if isinstance(node, ff.Tagged):
         return f"table (its `{node.tag}` picks its keys)"
-    if isinstance(node, Cost):
+    if isinstance(node, ff.Cost):
         return "table OPTION = cost, or a cost model"
-    if isinstance(node, Table):
+    if isinstance(node, ff.Table):
         return "table"
     return "TOML value"
 
 
-def _count(node: Array) -> str:
+def _count(node: ff.Array) -> str:
     """How many items an array holds: ``2 ``, ``≥ 1 `` or nothing."""
     if node.max_items is not None and node.max_items == node.min_items:
         return f"{node.min_items} "
@@ -108,7 +95,7 @@ def _plural(text: str) -> str:
         .replace("grade", "grades")
 
 
-def table_markdown(table: Table) -> str:
+def table_markdown(table: ff.Table) -> str:
     """A Markdown table of a declared table's keys."""
     lines = ["| key | holds | required | description |", "|---|---|---|---|"]
     for key in table.keys:
@@ -120,27 +107,27 @@ def table_markdown(table: Table) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _tables(node: Node, heading: str) -> Iterator[tuple[str, Table]]:
+def _tables(node: ff.Node, heading: str) -> Iterator[tuple[str, ff.Table]]:
     """Every table declared under ``node``, with the heading a file writes it under."""
-    if isinstance(node, Table):
+    if isinstance(node, ff.Table):
         yield heading, node
         for key in node.keys:
             yield from _tables(key.node, _join(heading, key.name))
-    elif isinstance(node, Map):
+    elif isinstance(node, ff.Map):
         yield from _tables(node.value, _join(heading, "NAME"))
-    elif isinstance(node, Array):
+    elif isinstance(node, ff.Array):
         yield from _tables(node.items, f"[{heading}]" if heading.startswith("[") else heading)
-    elif isinstance(node, AnyOf):
+    elif isinstance(node, ff.AnyOf):
         for option in node.options:
             yield from _tables(option, heading)
-    elif isinstance(node, Tagged):
+    elif isinstance(node, ff.Tagged):
         for variant, table in node.variants.items():
             # A cost model is the same table wherever a cost is given: one block for all.
             yield (f'cost model "{variant}"' if node.tag == "model" else
                    f'{heading} {node.tag} = "{variant}"'), table
             for key in table.keys:
                 yield from _tables(key.node, _join(heading, key.name))
-    elif isinstance(node, Cost):
+    elif isinstance(node, ff.Cost):
         yield from _tables(node.model, heading)
 
 
@@ -157,7 +144,7 @@ def _join(heading: str, name: str) -> str:
 def sections() -> dict[str, str]:
     """Every generated block: its id -> the Markdown table of its keys."""
     out: dict[str, str] = {}
-    for prefix, root in (("problem", PROBLEM_FILE), ("study", STUDY_FILE)):
+    for prefix, root in (("problem", ff.PROBLEM_FILE), ("study", ff.STUDY_FILE)):
         for heading, table in _tables(root, ""):
             name = heading.replace("tolerances.NAME", "tolerances.CLASS")
             out[f"{prefix}: {name or 'top level'}"] = table_markdown(table)
