@@ -207,33 +207,83 @@ def _kkt_polish(models: Sequence[CostModel], s: np.ndarray, lo: np.ndarray, hi: 
     Returns ``(x, mu_w, mu_r)`` to machine precision when the final point is a verified KKT
     point, else None: the caller then keeps the interior-point solution.
     """
-    xl, xu = lo / s, hi / s
-    n = x0.size
-    mu_all = np.concatenate([mu_w, mu_r])
-    # multipliers of a normalised programme are of order one; below 1e-6 all are noise
-    top = max(float(np.max(mu_all)) if mu_all.size else 0.0, 1e-6)
-    # interior-point indicator: a row is active when its multiplier exceeds its slack
-    act_w = set(np.flatnonzero(mu_w / top > np.maximum(rw - As @ x0, 0.0)).tolist())
-    act_r = set(np.flatnonzero(mu_r / top > np.maximum(rr - Qs @ (x0 * x0), 0.0)).tolist())
-    at_lo = x0 <= xl * (1 + 1e-7)
-    at_hi = (x0 >= xu * (1 - 1e-7)) & ~at_lo
-    x = np.clip(x0, xl, xu)
-    lam_w, lam_r = mu_w.copy(), mu_r.copy()
+    return _ActiveSet(models, s, lo, hi, As, Qs, rw, rr, c0, x0, mu_w, mu_r).polish()
 
-    def derivs(xv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        _, d1, d2 = _model_derivatives(models, xv * s)
-        return d1 * s / c0, d2 * s * s / c0
 
-    def newton(x: np.ndarray, free: np.ndarray, aw: np.ndarray, ar: np.ndarray
+#: A correction of the active set: what changes ("lo", "hi", "free", "row_w", "row_r",
+#: "drop_w", "drop_r") and the index of the variable or row.
+_Fix = tuple[str, int]
+
+
+class _ActiveSet:
+    """The state of :func:`_kkt_polish`: the guessed active set (cuts and bounds) and the
+    multipliers, in the solver's scaled space."""
+
+    def __init__(self, models: Sequence[CostModel], s: np.ndarray, lo: np.ndarray,
+                 hi: np.ndarray, As: np.ndarray, Qs: np.ndarray, rw: np.ndarray,
+                 rr: np.ndarray, c0: float, x0: np.ndarray, mu_w: np.ndarray,
+                 mu_r: np.ndarray) -> None:
+        self.models, self.s, self.c0 = models, s, c0
+        self.As, self.Qs, self.rw, self.rr = As, Qs, rw, rr
+        self.xl, self.xu = lo / s, hi / s
+        self.n = x0.size
+        mu_all = np.concatenate([mu_w, mu_r])
+        # multipliers of a normalised programme are of order one; below 1e-6 all are noise
+        self.top = max(float(np.max(mu_all)) if mu_all.size else 0.0, 1e-6)
+        # interior-point indicator: a row is active when its multiplier exceeds its slack
+        self.act_w = set(np.flatnonzero(mu_w / self.top > np.maximum(rw - As @ x0, 0.0)).tolist())
+        self.act_r = set(np.flatnonzero(mu_r / self.top
+                                        > np.maximum(rr - Qs @ (x0 * x0), 0.0)).tolist())
+        self.at_lo = x0 <= self.xl * (1 + 1e-7)
+        self.at_hi = (x0 >= self.xu * (1 - 1e-7)) & ~self.at_lo
+        self.start = np.clip(x0, self.xl, self.xu)
+        self.lam_w, self.lam_r = mu_w.copy(), mu_r.copy()
+
+    def derivs(self, xv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """First and second derivatives of the scaled objective at ``xv``."""
+        _, d1, d2 = _model_derivatives(self.models, xv * self.s)
+        return d1 * self.s / self.c0, d2 * self.s * self.s / self.c0
+
+    def polish(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """Newton on the current active set, corrected one violation at a time."""
+        g1_0, g2_0 = self.derivs(self.start)
+        # a tolerance whose cost is flat (an exponential cost far in its tail) has no unique
+        # optimum unless a cut holds it; it is parked at the interior-point value
+        flat_scale = max(float(np.max(np.abs(g1_0))), 1e-300)
+        parked = (np.abs(g1_0) <= 1e-12 * flat_scale) & (g2_0 <= 1e-12 * flat_scale)
+        for _ in range(min(40, 2 * (self.n + len(self.rw) + len(self.rr)) + 2)):
+            free = np.flatnonzero(~self.at_lo & ~self.at_hi & ~parked)
+            aw = np.array(sorted(self.act_w), dtype=int)
+            ar = np.array(sorted(self.act_r), dtype=int)
+            out = self.newton(self.start, free, aw, ar)
+            if out is None or out[0] is None:
+                return None
+            x, lw, lr = out
+            self.lam_w[:] = 0.0
+            self.lam_r[:] = 0.0
+            self.lam_w[aw] = lw
+            self.lam_r[ar] = lr
+            fix = self.worst_violation(x, free, aw, ar, lw, lr)
+            if fix is None:
+                return (np.clip(x, self.xl, self.xu), np.maximum(self.lam_w, 0.0),
+                        np.maximum(self.lam_r, 0.0))
+            self.correct(fix)
+        return None
+
+    def newton(self, x: np.ndarray, free: np.ndarray, aw: np.ndarray, ar: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-        x = np.where(at_lo, xl, np.where(at_hi, xu, x))
-        lw, lr = lam_w[aw].copy(), lam_r[ar].copy()
+        """Newton's method on the KKT equations with the rows ``aw``, ``ar`` active and the
+        variables not in ``free`` at their bounds; ``(x, lw, lr)``, ``x`` None when it did not
+        converge, or None when it failed."""
+        As, Qs, rw, rr = self.As, self.Qs, self.rw, self.rr
+        x = np.where(self.at_lo, self.xl, np.where(self.at_hi, self.xu, x))
+        lw, lr = self.lam_w[aw].copy(), self.lam_r[ar].copy()
         nf, na = free.size, aw.size + ar.size
         if na > nf:
             return None
         for _ in range(40):
-            g1, g2 = derivs(x)
-            G = np.vstack([As[aw], 2.0 * Qs[ar] * x]) if na else np.zeros((0, n))
+            g1, g2 = self.derivs(x)
+            G = np.vstack([As[aw], 2.0 * Qs[ar] * x]) if na else np.zeros((0, self.n))
             lam = np.concatenate([lw, lr])
             r1 = (g1 + lam @ G)[free]
             r2 = np.concatenate([As[aw] @ x - rw[aw], Qs[ar] @ (x * x) - rr[ar]])
@@ -263,28 +313,14 @@ def _kkt_polish(models: Sequence[CostModel], s: np.ndarray, lo: np.ndarray, hi: 
             lr = lr + alpha * step[nf + aw.size:]
         return x if err < 1e-11 else None, lw, lr  # type: ignore[return-value]
 
-    g1_0, g2_0 = derivs(x)
-    # a tolerance whose cost is flat (an exponential cost far in its tail) has no unique optimum
-    # unless a cut holds it; it is parked at the interior-point value
-    flat_scale = max(float(np.max(np.abs(g1_0))), 1e-300)
-    parked = (np.abs(g1_0) <= 1e-12 * flat_scale) & (g2_0 <= 1e-12 * flat_scale)
-    start = x.copy()
-    for _ in range(min(40, 2 * (n + len(rw) + len(rr)) + 2)):
-        free = np.flatnonzero(~at_lo & ~at_hi & ~parked)
-        aw = np.array(sorted(act_w), dtype=int)
-        ar = np.array(sorted(act_r), dtype=int)
-        out = newton(start, free, aw, ar)
-        if out is None or out[0] is None:
-            return None
-        x, lw, lr = out
-        lam_w[:] = 0.0
-        lam_r[:] = 0.0
-        lam_w[aw] = lw
-        lam_r[ar] = lr
-        g1, _ = derivs(x)
-        grad = g1 + lam_w @ As + lam_r @ (2.0 * Qs * x)  # = bound multiplier at a lower bound
+    def worst_violation(self, x: np.ndarray, free: np.ndarray, aw: np.ndarray, ar: np.ndarray,
+                        lw: np.ndarray, lr: np.ndarray) -> _Fix | None:
+        """The worst violation of the KKT conditions at ``x``, or None at a KKT point."""
+        xl, xu, at_lo, at_hi, top = self.xl, self.xu, self.at_lo, self.at_hi, self.top
+        g1, _ = self.derivs(x)
+        # = bound multiplier at a lower bound
+        grad = g1 + self.lam_w @ self.As + self.lam_r @ (2.0 * self.Qs * x)
         tol = 1e-9 * max(1.0, top)
-        # the worst violation of the KKT conditions, corrected one at a time
         worst, fix = 0.0, None
         for j in free:  # a free variable that left its box is fixed at the bound
             if x[j] < xl[j] * (1 - 1e-12) and (xl[j] - x[j]) / xl[j] > worst:
@@ -295,13 +331,13 @@ def _kkt_polish(models: Sequence[CostModel], s: np.ndarray, lo: np.ndarray, hi: 
             v = -grad[j] if at_lo[j] else grad[j]
             if v > tol and v / max(top, 1.0) > worst:
                 worst, fix = v / max(top, 1.0), ("free", j)
-        viol_w = As @ x - rw
-        viol_r = Qs @ (x * x) - rr
+        viol_w = self.As @ x - self.rw
+        viol_r = self.Qs @ (x * x) - self.rr
         for q in np.flatnonzero(viol_w > 1e-12):
-            if q not in act_w and viol_w[q] > worst:
+            if q not in self.act_w and viol_w[q] > worst:
                 worst, fix = viol_w[q], ("row_w", q)
         for q in np.flatnonzero(viol_r > 1e-12):
-            if q not in act_r and viol_r[q] > worst:
+            if q not in self.act_r and viol_r[q] > worst:
                 worst, fix = viol_r[q], ("row_r", q)
         for q, v in zip(aw, lw, strict=True):
             if v < -tol and -v / max(top, 1.0) > worst:
@@ -309,24 +345,25 @@ def _kkt_polish(models: Sequence[CostModel], s: np.ndarray, lo: np.ndarray, hi: 
         for q, v in zip(ar, lr, strict=True):
             if v < -tol and -v / max(top, 1.0) > worst:
                 worst, fix = -v / max(top, 1.0), ("drop_r", q)
-        if fix is None:
-            return np.clip(x, xl, xu), np.maximum(lam_w, 0.0), np.maximum(lam_r, 0.0)
+        return fix
+
+    def correct(self, fix: _Fix) -> None:
+        """Apply one correction of the active set."""
         what, k = fix
         if what == "lo":
-            at_lo[k] = True
+            self.at_lo[k] = True
         elif what == "hi":
-            at_hi[k] = True
+            self.at_hi[k] = True
         elif what == "free":
-            at_lo[k] = at_hi[k] = False
+            self.at_lo[k] = self.at_hi[k] = False
         elif what == "row_w":
-            act_w.add(int(k))
+            self.act_w.add(int(k))
         elif what == "row_r":
-            act_r.add(int(k))
+            self.act_r.add(int(k))
         elif what == "drop_w":
-            act_w.discard(int(k))
+            self.act_w.discard(int(k))
         else:
-            act_r.discard(int(k))
-    return None
+            self.act_r.discard(int(k))
 
 
 def _solve_convex(blocks: Sequence[_Block], A: np.ndarray, Q: np.ndarray,
@@ -336,41 +373,76 @@ def _solve_convex(blocks: Sequence[_Block], A: np.ndarray, Q: np.ndarray,
     ``A`` and ``Q`` are normalised by the limits (rows of order one); their columns are the
     blocks. Rows without a free coefficient must have been removed by the caller.
     """
-    import cvxpy as cp
+    prog = _ConvexProgramme(blocks)
+    # the objective's terms and the constraints in this order (it steers the solver's path)
+    prog.add_continuous_costs()
+    prog.add_envelopes()
+    prog.add_hulls()
+    xv, mu_w, mu_r = prog.solve(A, Q, rhs_wc, rhs_rss)
+    s, lo, hi, c0 = prog.s, prog.lo, prog.hi, prog.c0
+    if all(b.kind == "cont" and b.model is not None for b in blocks):
+        polished = _kkt_polish([b.model for b in blocks], s, lo, hi,  # type: ignore[misc]
+                               A * s, Q * s**2, rhs_wc, rhs_rss, c0, xv, mu_w, mu_r)
+        if polished is not None:
+            xv, mu_w, mu_r = polished
+    t = np.clip(xv * s, lo, hi)
+    t_raw = t.copy()
+    t = _shrink_to_cuts(t, lo, A, Q, rhs_wc, rhs_rss)
+    theta = np.divide(t, t_raw, out=np.ones_like(t), where=t_raw > 0)
+    costs, weights = prog.block_costs(t, theta)
+    return _ConvexResult(t, costs, mu_w * c0, mu_r * c0, weights)
 
-    m = len(blocks)
-    s = np.array([b.scale for b in blocks])
-    lo = np.array([b.lower for b in blocks])
-    hi = np.array([b.upper for b in blocks])
-    c0 = _cost_scale(blocks)
-    x = cp.Variable(m)
-    constraints: list[Any] = [x >= lo / s, x <= hi / s]
-    objective: list[Any] = []
 
-    # power-family continuous costs, grouped by exponent; exponential costs
-    cont = [i for i, b in enumerate(blocks) if b.kind == "cont" and b.model is not None
-            and b.model.b > 0]
-    by_k: dict[float, list[int]] = {}
-    expo: list[int] = []
-    for i in cont:
-        k = _power_k(blocks[i].model)  # type: ignore[arg-type]
-        if k is None:
-            expo.append(i)
-        else:
-            by_k.setdefault(k, []).append(i)
-    for k, idx in by_k.items():
-        w_k = np.array([blocks[i].model.b * s[i] ** (-k) for i in idx]) / c0  # type: ignore[union-attr]
-        xi = x[np.array(idx)]
-        term = cp.inv_pos(xi) if k == 1.0 else cp.power(xi, -k, approx=False)
-        objective.append(w_k @ term)
-    if expo:
-        w_e = np.array([blocks[i].model.b for i in expo]) / c0  # type: ignore[union-attr]
-        r = np.array([s[i] / blocks[i].model.tau for i in expo])  # type: ignore[union-attr]
-        objective.append(w_e @ cp.exp(cp.multiply(-r, x[np.array(expo)])))
+class _ConvexProgramme:
+    """The cvxpy programme of :func:`_solve_convex`, in the scaled variables ``x = t / s`` and
+    with costs divided by ``c0`` (both of order one)."""
 
-    # envelopes of discrete options: epigraph of affine pieces
-    env = [i for i, b in enumerate(blocks) if b.kind == "env"]
-    if env:
+    def __init__(self, blocks: Sequence[_Block]) -> None:
+        import cvxpy as cp
+
+        self.blocks = blocks
+        self.s = np.array([b.scale for b in blocks])
+        self.lo = np.array([b.lower for b in blocks])
+        self.hi = np.array([b.upper for b in blocks])
+        self.c0 = _cost_scale(blocks)
+        self.x = cp.Variable(len(blocks))
+        self.constraints: list[Any] = [self.x >= self.lo / self.s, self.x <= self.hi / self.s]
+        self.objective: list[Any] = []
+        self.hull_vars: dict[int, tuple[Any, Any, Any]] = {}
+
+    def add_continuous_costs(self) -> None:
+        """Power-family continuous costs, grouped by exponent; exponential costs."""
+        import cvxpy as cp
+
+        blocks, s, c0, x = self.blocks, self.s, self.c0, self.x
+        cont = [i for i, b in enumerate(blocks) if b.kind == "cont" and b.model is not None
+                and b.model.b > 0]
+        by_k: dict[float, list[int]] = {}
+        expo: list[int] = []
+        for i in cont:
+            k = _power_k(blocks[i].model)  # type: ignore[arg-type]
+            if k is None:
+                expo.append(i)
+            else:
+                by_k.setdefault(k, []).append(i)
+        for k, idx in by_k.items():
+            w_k = np.array([blocks[i].model.b * s[i] ** (-k) for i in idx]) / c0  # type: ignore[union-attr]
+            xi = x[np.array(idx)]
+            term = cp.inv_pos(xi) if k == 1.0 else cp.power(xi, -k, approx=False)
+            self.objective.append(w_k @ term)
+        if expo:
+            w_e = np.array([blocks[i].model.b for i in expo]) / c0  # type: ignore[union-attr]
+            r = np.array([s[i] / blocks[i].model.tau for i in expo])  # type: ignore[union-attr]
+            self.objective.append(w_e @ cp.exp(cp.multiply(-r, x[np.array(expo)])))
+
+    def add_envelopes(self) -> None:
+        """Envelopes of discrete options: the epigraph of their affine pieces."""
+        import cvxpy as cp
+
+        blocks, s, c0 = self.blocks, self.s, self.c0
+        env = [i for i, b in enumerate(blocks) if b.kind == "env"]
+        if not env:
+            return
         e = cp.Variable(len(env))
         rows, cols, sl, ic = [], [], [], []
         for q, i in enumerate(env):
@@ -381,95 +453,110 @@ def _solve_convex(blocks: Sequence[_Block], A: np.ndarray, Q: np.ndarray,
                 cols.append(i)
                 sl.append(slope * s[i] / c0)
                 ic.append(inter / c0)
-        P = np.zeros((len(rows), m))
+        P = np.zeros((len(rows), len(blocks)))
         P[np.arange(len(rows)), cols] = sl
         S = np.zeros((len(rows), len(env)))
         S[np.arange(len(rows)), rows] = 1.0
-        constraints.append(P @ x + np.array(ic) <= S @ e)
-        objective.append(cp.sum(e))
+        self.constraints.append(P @ self.x + np.array(ic) <= S @ e)
+        self.objective.append(cp.sum(e))
 
-    # convex hulls of processes: perspective formulation
-    hull = [i for i, b in enumerate(blocks) if b.kind == "hull"]
-    hull_vars: dict[int, tuple[Any, Any, Any]] = {}
-    for i in hull:
-        b = blocks[i]
+    def add_hulls(self) -> None:
+        """Convex hulls of processes: the perspective formulation."""
+        for i, b in enumerate(self.blocks):
+            if b.kind == "hull":
+                self._add_hull(i, b)
+
+    def _add_hull(self, i: int, b: _Block) -> None:
+        import cvxpy as cp
+
+        s, c0 = self.s, self.c0
         npr = len(b.processes)
         lam = cp.Variable(npr)
         xp = cp.Variable(npr)
         w = cp.Variable(npr)
         plo = np.array([p.lower for p in b.processes]) / s[i]
         phi = np.array([p.upper for p in b.processes]) / s[i]
-        constraints += [lam >= 0, cp.sum(lam) == 1, cp.sum(xp) == x[i],
-                        xp >= cp.multiply(plo, lam), xp <= cp.multiply(phi, lam)]
+        self.constraints += [lam >= 0, cp.sum(lam) == 1, cp.sum(xp) == self.x[i],
+                             xp >= cp.multiply(plo, lam), xp <= cp.multiply(phi, lam)]
         a_part = np.array([p.cost.a for p in b.processes]) / c0
-        objective.append(a_part @ lam)
+        self.objective.append(a_part @ lam)
         for q, p in enumerate(b.processes):
             k = _power_k(p.cost)
             if p.cost.b == 0:
-                constraints.append(w[q] == 0)
+                self.constraints.append(w[q] == 0)
             elif k is not None:
-                constraints.append(cp.constraints.PowCone3D(xp[q], w[q], lam[q], k / (1 + k)))
-                objective.append(p.cost.b * s[i] ** (-k) / c0 * w[q])
+                self.constraints.append(cp.constraints.PowCone3D(xp[q], w[q], lam[q],
+                                                                 k / (1 + k)))
+                self.objective.append(p.cost.b * s[i] ** (-k) / c0 * w[q])
             else:
                 assert isinstance(p.cost, ExponentialCost)
-                constraints.append(cp.constraints.ExpCone(-s[i] / p.cost.tau * xp[q],
-                                                          lam[q], w[q]))
-                objective.append(p.cost.b / c0 * w[q])
-        hull_vars[i] = (lam, xp, w)
+                self.constraints.append(cp.constraints.ExpCone(-s[i] / p.cost.tau * xp[q],
+                                                               lam[q], w[q]))
+                self.objective.append(p.cost.b / c0 * w[q])
+        self.hull_vars[i] = (lam, xp, w)
 
-    con_wc = con_rss = None
-    if A.shape[0]:
-        con_wc = (A * s) @ x <= rhs_wc
-        constraints.append(con_wc)
-    if Q.shape[0]:
-        # one second-order cone per row, ||sqrt(Q) s x|| <= sqrt(rhs): better conditioned than
-        # a sum of squares (its multiplier eta gives mu = eta / (2 sqrt(rhs)) of the squared row)
-        root_rhs = np.sqrt(np.maximum(rhs_rss, 0.0))
-        con_rss = cp.norm(np.sqrt(Q) * s @ cp.diag(x), 2, axis=1) <= root_rhs
-        constraints.append(con_rss)
-    problem = cp.Problem(cp.Minimize(cp.sum(cp.hstack(objective)) if objective else 0),
-                         constraints)
-    _solve(problem, "CLARABEL")
-    if problem.status != cp.OPTIMAL:
-        raise SolverError("Clarabel reports a feasible programme infeasible")
+    def solve(self, A: np.ndarray, Q: np.ndarray, rhs_wc: np.ndarray, rhs_rss: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Add the cuts and solve: the scaled solution and the multipliers (per unit of the
+        scaled objective) of the worst-case and of the squared rss rows."""
+        import cvxpy as cp
 
-    xv = np.asarray(x.value, dtype=float)
-    mu_w = (np.maximum(np.asarray(con_wc.dual_value, dtype=float).reshape(-1), 0.0)
-            if con_wc is not None else np.zeros(0))
-    mu_r = np.zeros(0)
-    if con_rss is not None:
-        eta = np.maximum(np.asarray(con_rss.dual_value, dtype=float).reshape(-1), 0.0)
-        mu_r = np.divide(eta, 2.0 * root_rhs, out=np.zeros_like(eta), where=root_rhs > 0)
-    if all(b.kind == "cont" and b.model is not None for b in blocks):
-        polished = _kkt_polish([b.model for b in blocks], s, lo, hi,  # type: ignore[misc]
-                               A * s, Q * s**2, rhs_wc, rhs_rss, c0, xv, mu_w, mu_r)
-        if polished is not None:
-            xv, mu_w, mu_r = polished
-    t = np.clip(xv * s, lo, hi)
-    t_raw = t.copy()
-    t = _shrink_to_cuts(t, lo, A, Q, rhs_wc, rhs_rss)
-    theta = np.divide(t, t_raw, out=np.ones_like(t), where=t_raw > 0)
-    costs = np.zeros(m)
-    weights: list[np.ndarray | None] = [None] * m
-    for i, b in enumerate(blocks):
-        if b.kind == "cont":
-            assert b.model is not None
-            costs[i] = float(b.model.cost(t[i]))
-        elif b.kind == "env":
-            assert b.slopes is not None and b.intercepts is not None
-            costs[i] = float(np.max(b.slopes * t[i] + b.intercepts))
-        else:
-            lam_v, xp_v, _ = (np.asarray(v.value, dtype=float) for v in hull_vars[i])
-            lam_v = np.clip(lam_v, 0.0, 1.0)
-            tp = np.maximum(xp_v * s[i] * theta[i], 0.0)
-            total = 0.0
-            for q, p in enumerate(b.processes):
-                if lam_v[q] > 1e-12:
-                    tq = min(max(tp[q] / lam_v[q], p.lower), p.upper)
-                    total += lam_v[q] * float(p.cost.cost(tq))
-            costs[i] = total
-            weights[i] = lam_v
-    return _ConvexResult(t, costs, mu_w * c0, mu_r * c0, weights)
+        x, s = self.x, self.s
+        con_wc = con_rss = None
+        if A.shape[0]:
+            con_wc = (A * s) @ x <= rhs_wc
+            self.constraints.append(con_wc)
+        if Q.shape[0]:
+            # one second-order cone per row, ||sqrt(Q) s x|| <= sqrt(rhs): better conditioned
+            # than a sum of squares (its multiplier eta gives mu = eta / (2 sqrt(rhs)) of the
+            # squared row)
+            root_rhs = np.sqrt(np.maximum(rhs_rss, 0.0))
+            con_rss = cp.norm(np.sqrt(Q) * s @ cp.diag(x), 2, axis=1) <= root_rhs
+            self.constraints.append(con_rss)
+        objective = self.objective
+        problem = cp.Problem(cp.Minimize(cp.sum(cp.hstack(objective)) if objective else 0),
+                             self.constraints)
+        _solve(problem, "CLARABEL")
+        if problem.status != cp.OPTIMAL:
+            raise SolverError("Clarabel reports a feasible programme infeasible")
+        xv = np.asarray(x.value, dtype=float)
+        mu_w = (np.maximum(np.asarray(con_wc.dual_value, dtype=float).reshape(-1), 0.0)
+                if con_wc is not None else np.zeros(0))
+        mu_r = np.zeros(0)
+        if con_rss is not None:
+            eta = np.maximum(np.asarray(con_rss.dual_value, dtype=float).reshape(-1), 0.0)
+            mu_r = np.divide(eta, 2.0 * root_rhs, out=np.zeros_like(eta), where=root_rhs > 0)
+        return xv, mu_w, mu_r
+
+    def block_costs(self, t: np.ndarray, theta: np.ndarray
+                    ) -> tuple[np.ndarray, list[np.ndarray | None]]:
+        """The cost of each block at ``t``, and the hull weights; ``theta`` is the factor by
+        which :func:`_shrink_to_cuts` scaled the solver's tolerances."""
+        m = len(self.blocks)
+        costs = np.zeros(m)
+        weights: list[np.ndarray | None] = [None] * m
+        for i, b in enumerate(self.blocks):
+            if b.kind == "cont":
+                assert b.model is not None
+                costs[i] = float(b.model.cost(t[i]))
+            elif b.kind == "env":
+                assert b.slopes is not None and b.intercepts is not None
+                costs[i] = float(np.max(b.slopes * t[i] + b.intercepts))
+            else:
+                costs[i], weights[i] = self._hull_cost(i, b, theta[i])
+        return costs, weights
+
+    def _hull_cost(self, i: int, b: _Block, theta: float) -> tuple[float, np.ndarray]:
+        """A hull block's cost: its processes' costs at their tolerances, by their weights."""
+        lam_v, xp_v, _ = (np.asarray(v.value, dtype=float) for v in self.hull_vars[i])
+        lam_v = np.clip(lam_v, 0.0, 1.0)
+        tp = np.maximum(xp_v * self.s[i] * theta, 0.0)
+        total = 0.0
+        for q, p in enumerate(b.processes):
+            if lam_v[q] > 1e-12:
+                tq = min(max(tp[q] / lam_v[q], p.lower), p.upper)
+                total += lam_v[q] * float(p.cost.cost(tq))
+        return total, lam_v
 
 
 def _model_linear_min(model: CostModel, lo: float, hi: float, c: float) -> float:
