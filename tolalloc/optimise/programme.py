@@ -15,6 +15,7 @@ from .convex import (
     _Block,
     _const_fixing,
     _convex_on,
+    _Fixing,
     _lagrangian_bound,
     _marginals,
     _relaxed_blocks,
@@ -149,23 +150,72 @@ def solve_programme(
     if mode not in ("exact", "relaxed"):
         raise ValueError(f"mode is 'exact' or 'relaxed', not {mode!r}")
     prep = _prepare(specs, cuts, feasibility_rtol)
-    n = prep.n
-    t_min = prep.tightest()
-    if not prep.meets(t_min):
-        bound = 1.0 + feasibility_rtol
-        r_wc, r_rss = prep.ratios(t_min)
-        violated = sorted([int(prep.wc[q]) for q in np.flatnonzero(r_wc > bound)]
-                          + [int(prep.rss[q]) for q in np.flatnonzero(r_rss > bound)])
-        return ProgrammeSolution(
-            status="infeasible", tolerances=t_min, choices=_tightest_choices(prep),
-            costs=np.full(n, math.nan), total_cost=math.nan, marginal_costs={},
-            marginal_cost_source="none", relaxed_cost=math.nan, cut_duals=None,
-            cut_values=cut_errors(cuts, t_min), violated_cuts=violated)
+    infeasible = _infeasible(prep, cuts, feasibility_rtol)
+    if infeasible is not None:
+        return infeasible
     _tighten(prep)
-
-    has_choices = any(p.kind in ("disc", "proc") for p in prep.params)
     has_discrete = any(spec.is_discrete for spec in specs)
     has_processes = any(spec.kind == "processes" for spec in specs)
+    relax = _solve_relaxation(prep)
+    if mode == "relaxed":
+        per_req, per_cut = _marginals(prep, relax.mu_wc, relax.mu_rss)
+        source: Literal["exact", "relaxation"] = (
+            "relaxation" if has_discrete or has_processes else "exact")
+        return ProgrammeSolution(
+            status="optimal", tolerances=relax.t,
+            choices=_relaxed_choices(prep, relax.t, relax.weights),
+            costs=relax.cost, total_cost=relax.bound, marginal_costs=per_req,
+            marginal_cost_source=source, relaxed_cost=relax.bound, cut_duals=per_cut,
+            lower_bound=relax.bound, cut_values=cut_errors(cuts, relax.t))
+
+    t, cost, choices, sub_wc, sub_rss, lower = _exact_optimum(prep, relax)
+    if has_discrete:
+        per_req, per_cut = _marginals(prep, relax.mu_wc, relax.mu_rss)
+        source = "relaxation"
+    else:
+        per_req, per_cut = _marginals(prep, sub_wc, sub_rss)
+        source = "exact"
+    return ProgrammeSolution(
+        status="optimal", tolerances=t, choices=choices, costs=cost,
+        total_cost=float(cost.sum()), marginal_costs=per_req, marginal_cost_source=source,
+        relaxed_cost=relax.bound, cut_duals=per_cut, lower_bound=min(lower, float(cost.sum())),
+        cut_values=cut_errors(cuts, t))
+
+
+def _infeasible(prep: _Prepared, cuts: Sequence[Cut], feasibility_rtol: float
+                ) -> ProgrammeSolution | None:
+    """The infeasible solution when even the tightest tolerances violate a cut, else None."""
+    t_min = prep.tightest()
+    if prep.meets(t_min):
+        return None
+    bound = 1.0 + feasibility_rtol
+    r_wc, r_rss = prep.ratios(t_min)
+    violated = sorted([int(prep.wc[q]) for q in np.flatnonzero(r_wc > bound)]
+                      + [int(prep.rss[q]) for q in np.flatnonzero(r_rss > bound)])
+    return ProgrammeSolution(
+        status="infeasible", tolerances=t_min, choices=_tightest_choices(prep),
+        costs=np.full(prep.n, math.nan), total_cost=math.nan, marginal_costs={},
+        marginal_cost_source="none", relaxed_cost=math.nan, cut_duals=None,
+        cut_values=cut_errors(cuts, t_min), violated_cuts=violated)
+
+
+@dataclass
+class _Relaxation:
+    """The convex relaxation's solution and its proven lower bound of the exact optimum."""
+
+    blocks: list[_Block]  # the relaxation's free tolerances
+    fixing: _Fixing  # the parameters it holds constant
+    slack: float  # the cuts' slack it was held to
+    t: np.ndarray
+    cost: np.ndarray
+    mu_wc: np.ndarray
+    mu_rss: np.ndarray
+    weights: dict[int, np.ndarray | None]  # hull weights per parameter
+    bound: float  # a proven lower bound of the exact optimum
+
+
+def _solve_relaxation(prep: _Prepared) -> _Relaxation:
+    """Solve the convex relaxation (again with its slivers held, should it fail)."""
     blocks, fixing, slivers = _relaxed_blocks(prep)
     # a relaxation of envelopes or hulls is held to the cuts' slack, like the exact problem it
     # bounds (a cut met with equality at the tightest tolerances then still leaves an interior);
@@ -188,47 +238,32 @@ def solve_programme(
     relaxed_cost = min(float(cost_r.sum()),
                        _lagrangian_bound(prep, blocks, fixing, mu_wc, mu_rss))
     weight_map = {b.param: w for b, w in zip(solved, weights, strict=True)}
+    return _Relaxation(blocks, fixing, relax_slack, t_r, cost_r, mu_wc, mu_rss, weight_map,
+                       relaxed_cost)
 
-    if mode == "relaxed":
-        per_req, per_cut = _marginals(prep, mu_wc, mu_rss)
-        source: Literal["exact", "relaxation"] = (
-            "relaxation" if has_discrete or has_processes else "exact")
-        return ProgrammeSolution(
-            status="optimal", tolerances=t_r, choices=_relaxed_choices(prep, t_r, weight_map),
-            costs=cost_r, total_cost=relaxed_cost, marginal_costs=per_req,
-            marginal_cost_source=source, relaxed_cost=relaxed_cost, cut_duals=per_cut,
-            lower_bound=relaxed_cost, cut_values=cut_errors(cuts, t_r))
 
-    if not has_choices:
-        # every option and process is decided (by presolve): one convex programme
-        exact_blocks = [_Block(p.index, "cont", p.tightest, p.loosest, p.scale, model=p.model)
-                        for p in prep.params if p.kind == "cont"]
-        exact_fixing = _const_fixing(prep)
-        same = (relax_slack == 0.0 and all(b.kind == "cont" for b in blocks)
-                and len(blocks) == len(exact_blocks)
-                and np.array_equal(fixing.t, exact_fixing.t)
-                and np.array_equal(fixing.cost, exact_fixing.cost))
-        if same:
-            t, cost, sub_wc, sub_rss = t_r, cost_r, mu_wc, mu_rss
-        else:
-            t, cost, sub_wc, sub_rss, _ = _convex_on(prep, exact_blocks, exact_fixing)
-        choices = [p.choice for p in prep.params]
-        lower = relaxed_cost
-    else:
-        oa = _OuterApproximation(prep, t_r, relaxed_cost)
+def _exact_optimum(prep: _Prepared, relax: _Relaxation
+                   ) -> tuple[np.ndarray, np.ndarray, list[str | None], np.ndarray, np.ndarray,
+                              float]:
+    """The exact optimum: tolerances, costs, choices, multipliers of the worst-case and rss
+    rows, and a lower bound."""
+    if any(p.kind in ("disc", "proc") for p in prep.params):
+        oa = _OuterApproximation(prep, relax.t, relax.bound)
         point, lower = oa.run()
-        t, cost, choices, sub_wc, sub_rss = (point.t, point.cost, point.choices, point.mu_wc,
-                                             point.mu_rss)
-    if has_discrete:
-        per_req, per_cut = _marginals(prep, mu_wc, mu_rss)
-        source = "relaxation"
+        return point.t, point.cost, point.choices, point.mu_wc, point.mu_rss, lower
+    # every option and process is decided (by presolve): one convex programme
+    blocks, fixing = relax.blocks, relax.fixing
+    exact_blocks = [_Block(p.index, "cont", p.tightest, p.loosest, p.scale, model=p.model)
+                    for p in prep.params if p.kind == "cont"]
+    exact_fixing = _const_fixing(prep)
+    same = (relax.slack == 0.0 and all(b.kind == "cont" for b in blocks)
+            and len(blocks) == len(exact_blocks)
+            and np.array_equal(fixing.t, exact_fixing.t)
+            and np.array_equal(fixing.cost, exact_fixing.cost))
+    if same:
+        t, cost, sub_wc, sub_rss = relax.t, relax.cost, relax.mu_wc, relax.mu_rss
     else:
-        per_req, per_cut = _marginals(prep, sub_wc, sub_rss)
-        source = "exact"
-    return ProgrammeSolution(
-        status="optimal", tolerances=t, choices=choices, costs=cost,
-        total_cost=float(cost.sum()), marginal_costs=per_req, marginal_cost_source=source,
-        relaxed_cost=relaxed_cost, cut_duals=per_cut, lower_bound=min(lower, float(cost.sum())),
-        cut_values=cut_errors(cuts, t))
+        t, cost, sub_wc, sub_rss, _ = _convex_on(prep, exact_blocks, exact_fixing)
+    return t, cost, [p.choice for p in prep.params], sub_wc, sub_rss, relax.bound
 
 
