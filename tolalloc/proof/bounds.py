@@ -452,63 +452,16 @@ def vector_worst_case_bounds_centred(
         raise ValueError(f"rows3 must hold three row indices, got {idx.tolist()}")
     used = tt > 0
     tu = tt[used]
-    n = tu.size
-    if n == 0:
+    if tu.size == 0:
         return vector_worst_case_bounds(enclosure.box_lower, enclosure.box_upper, tt, rows3)
     a, e, gm, _, r, finite = _centred_parts(enclosure, idx, used)
     frames = None if enclosure.parts is None else enclosure.parts.frames.get(
         tuple(int(i) for i in idx))
-    d = r.shape[1]
-    # Direction-independent parts.
-    # L_j = sum_i r_i |g_ji|_2 >= |(w . g_j) (x - c)| for unit w (|w| <= 1 + eps).
-    reach = np.einsum("bjd,bd->bj", np.sqrt(np.einsum("bcjd,bcjd->bjd", gm, gm)), r)
-    reach = _up_sum(reach, d + 4)
-    alpha_err = 4.0 * _EPS * np.abs(a).sum(axis=1)  # >= rounding of w . a_j, (N, n)
-    threshold_base = _up_sum(reach, 4) + alpha_err  # (N, n)
-    # sum_j t_j (|w| . E_j) = |w| . (sum_j t_j E_j), and sum_j t_j alpha_err_j
-    e_t = e @ tu  # (N, 3)
-    const = alpha_err @ tu  # (N,)
-    reach_t = reach * tu  # (N, n)
     n_box = r.shape[0]
-    gm_flat = gm.transpose(0, 2, 1, 3).reshape(n_box, n, 3 * d)
-    # rounding of w . sum_j t_j s_j g_j: at most gamma_(n+3) sum_j t_j |g_j|_1 per variable
-    v_err = (n + 6) * _EPS * np.einsum("bcjd,j,bd->b", np.abs(gm), tu, r)
-
-    def support(directions: FloatArray, boxes: NDArray[np.intp]) -> FloatArray:
-        k = directions.shape[1]
-        out = np.empty((boxes.size, k))
-        chunk = max(1, _CHUNK_ELEMENTS // (k * max(n, 3 * d)))
-        for start in range(0, boxes.size, chunk):
-            sl = slice(start, start + chunk)
-            b = boxes[sl]
-            w = directions if directions.shape[0] == 1 else directions[sl]  # (1|B, K, 3)
-            abs_w = np.abs(w)
-            alpha = np.matmul(w, a[b])  # w . a_j, (B, K, n)
-            threshold = np.matmul(abs_w, e[b])  # |w| . E_j >= |w . e_j| (up to rounding)
-            threshold *= 1.0 + 8 * _EPS
-            threshold += threshold_base[b][:, None, :]
-            abs_alpha = np.abs(alpha)
-            # 1.0 where the sign of w . J_j cannot change on the box (bool -> float once:
-            # mixed bool / float arithmetic is slow)
-            fixed = (abs_alpha > threshold).astype(np.float64)
-            weights = np.sign(alpha)
-            weights *= tu
-            weights *= fixed
-            moved = np.matmul(weights, gm_flat[b]).reshape(-1, k, 3, d)  # sum_fixed t_j s_j g_j
-            along = np.matmul(w[:, :, None, :], moved)[:, :, 0, :]  # w . (...), (B, K, d)
-            corner = (np.abs(along) @ r[b][:, :, None])[:, :, 0]
-            fixed -= 1.0  # -1.0 where ambiguous
-            rest = np.matmul(abs_w, e_t[b][:, :, None])[:, :, 0]  # sum_j t_j |w| . E_j
-            rest += const[b][:, None]
-            base = abs_alpha @ tu + rest
-            base -= np.matmul(fixed, reach_t[b][:, :, None])[:, :, 0]
-            out[sl] = _up_sum(base + corner, 2 * n + d + 8) + v_err[b][:, None]
-        return out
-
-    shape = a * tu
+    support = _CentredSupport(a, e, gm, r, tu)
     level = None if enough is None else np.broadcast_to(
         np.asarray(enough, dtype=np.float64), (n_box,)) * (1.0 - 16 * _EPS)
-    centred = _up_sum(_longest_vector_bounds(support, shape, subdivisions, level, frames),
+    centred = _up_sum(_longest_vector_bounds(support, a * tu, subdivisions, level, frames),
                       4) + np.where(
         np.any(a != 0, axis=(1, 2)) | np.any(e != 0, axis=(1, 2)) | np.any(gm != 0, axis=(1, 2, 3)),
         _TINY,
@@ -527,4 +480,63 @@ def vector_worst_case_bounds_centred(
                                                 frames[2][which]))
         centred[which] = np.minimum(centred[which], natural)
     return centred
+
+
+class _CentredSupport:
+    """The centred-form bound of the support value ``H(w)`` over each box (see
+    :func:`vector_worst_case_bounds_centred`), with its direction-independent parts computed
+    once: ``support(directions, boxes)``, ``directions`` ``(1 | B, K, 3)``, gives ``(B, K)``.
+    """
+
+    def __init__(self, a: FloatArray, e: FloatArray, gm: FloatArray, r: FloatArray,
+                 tu: FloatArray) -> None:
+        n = tu.size
+        d = r.shape[1]
+        self.a, self.e, self.r, self.tu, self.n, self.d = a, e, r, tu, n, d
+        # L_j = sum_i r_i |g_ji|_2 >= |(w . g_j) (x - c)| for unit w (|w| <= 1 + eps).
+        reach = np.einsum("bjd,bd->bj", np.sqrt(np.einsum("bcjd,bcjd->bjd", gm, gm)), r)
+        reach = _up_sum(reach, d + 4)
+        alpha_err = 4.0 * _EPS * np.abs(a).sum(axis=1)  # >= rounding of w . a_j, (N, n)
+        self.threshold_base = _up_sum(reach, 4) + alpha_err  # (N, n)
+        # sum_j t_j (|w| . E_j) = |w| . (sum_j t_j E_j), and sum_j t_j alpha_err_j
+        self.e_t = e @ tu  # (N, 3)
+        self.const = alpha_err @ tu  # (N,)
+        self.reach_t = reach * tu  # (N, n)
+        self.gm_flat = gm.transpose(0, 2, 1, 3).reshape(r.shape[0], n, 3 * d)
+        # rounding of w . sum_j t_j s_j g_j: at most gamma_(n+3) sum_j t_j |g_j|_1 per variable
+        self.v_err = (n + 6) * _EPS * np.einsum("bcjd,j,bd->b", np.abs(gm), tu, r)
+
+    def __call__(self, directions: FloatArray, boxes: NDArray[np.intp]) -> FloatArray:
+        k = directions.shape[1]
+        out = np.empty((boxes.size, k))
+        chunk = max(1, _CHUNK_ELEMENTS // (k * max(self.n, 3 * self.d)))
+        for start in range(0, boxes.size, chunk):
+            sl = slice(start, start + chunk)
+            w = directions if directions.shape[0] == 1 else directions[sl]  # (1|B, K, 3)
+            out[sl] = self._chunk(w, boxes[sl], k)
+        return out
+
+    def _chunk(self, w: FloatArray, b: NDArray[np.intp], k: int) -> FloatArray:
+        tu, n, d, r = self.tu, self.n, self.d, self.r
+        abs_w = np.abs(w)
+        alpha = np.matmul(w, self.a[b])  # w . a_j, (B, K, n)
+        threshold = np.matmul(abs_w, self.e[b])  # |w| . E_j >= |w . e_j| (up to rounding)
+        threshold *= 1.0 + 8 * _EPS
+        threshold += self.threshold_base[b][:, None, :]
+        abs_alpha = np.abs(alpha)
+        # 1.0 where the sign of w . J_j cannot change on the box (bool -> float once:
+        # mixed bool / float arithmetic is slow)
+        fixed = (abs_alpha > threshold).astype(np.float64)
+        weights = np.sign(alpha)
+        weights *= tu
+        weights *= fixed
+        moved = np.matmul(weights, self.gm_flat[b]).reshape(-1, k, 3, d)  # sum_fixed t_j s_j g_j
+        along = np.matmul(w[:, :, None, :], moved)[:, :, 0, :]  # w . (...), (B, K, d)
+        corner = (np.abs(along) @ r[b][:, :, None])[:, :, 0]
+        fixed -= 1.0  # -1.0 where ambiguous
+        rest = np.matmul(abs_w, self.e_t[b][:, :, None])[:, :, 0]  # sum_j t_j |w| . E_j
+        rest += self.const[b][:, None]
+        base = abs_alpha @ tu + rest
+        base -= np.matmul(fixed, self.reach_t[b][:, :, None])[:, :, 0]
+        return _up_sum(base + corner, 2 * n + d + 8) + self.v_err[b][:, None]
 
