@@ -176,33 +176,14 @@ def certified_maxima(
         One per objective.
     """
     lo0, hi0 = _check_box(lower, upper)
-    d = lo0.size
     if batch < 1 or max_boxes < 1:
         raise ValueError("batch and max_boxes must be positive")
-    width0 = hi0 - lo0
-    splittable = width0 > 0
     state = _Search(interval_bounds, point_values, lo0, hi0, n_objectives, levels, start,
                     record)
     if pruned is not None:
         state.pruned = np.maximum(state.pruned, np.asarray(pruned, dtype=np.float64))
-    k = state.k
-    if best_values is not None:
-        given = np.asarray(best_values, dtype=np.float64).reshape(k)
-        points = (
-            np.asarray(best_points, dtype=np.float64).reshape(k, d)
-            if best_points is not None
-            else np.tile(0.5 * lo0 + 0.5 * hi0, (k, 1))
-        )
-        better = given > state.inc
-        state.inc = np.where(better, given, state.inc)
-        state.inc_point[better] = points[better]
-    ref = None if reference is None else np.broadcast_to(np.asarray(reference, float), (k,))
-    rel = float(relative_tolerance)
-    absolute = float(absolute_tolerance)
-
-    def tolerance(incumbent: FloatArray) -> FloatArray:
-        scale = ref if ref is not None else np.maximum(incumbent, 0.0)
-        return rel * scale + absolute
+    state.seed_incumbents(best_values, best_points)
+    tolerance = _tolerance_rule(reference, relative_tolerance, absolute_tolerance, state.k)
 
     import time
 
@@ -218,78 +199,22 @@ def certified_maxima(
             break
         if deadline is not None and time.perf_counter() > deadline:
             break
-        # Select, per unconverged objective, its boxes of largest bound.
-        per = max(1, batch // active.size)
-        chosen = []
-        for obj in active:
-            score = np.where(state.alive[:, obj], state.ub[:, obj], -np.inf)
-            m = min(per, int(np.count_nonzero(state.alive[:, obj])))
-            top = np.argpartition(-score, m - 1)[:m] if m < score.size else np.arange(score.size)
-            chosen.append(top[state.alive[top, obj]])
-        sel = np.unique(np.concatenate(chosen))
-        room = (max_boxes - state.processed) // 2
-        if sel.size > room:
-            order = np.argsort(-np.max(np.where(state.alive[sel], state.ub[sel], -np.inf), axis=1))
-            sel = sel[order[:room]]
-        # Split each selected box in two along its widest side relative to the original box.
-        plo, phi = state.lo[sel], state.hi[sel]
-        middle = 0.5 * plo + 0.5 * phi
-        # A side can be cut when its middle lies strictly inside (not at the float resolution).
-        can_cut = splittable & (middle > plo) & (middle < phi)
-        rel_width = np.where(can_cut, (phi - plo) / np.where(splittable, width0, 1.0), 0.0)
-        rows = np.arange(sel.size)
-        if d:
-            axis = np.argmax(rel_width, axis=1)
-            cut = middle[rows, axis]
-            final = ~can_cut[rows, axis]
-        else:
-            axis = np.zeros(sel.size, dtype=np.intp)
-            cut = np.zeros(sel.size)
-            final = np.ones(sel.size, dtype=bool)
-        if np.any(final):
-            # Boxes that cannot be split (points, or at the floating-point resolution) are
-            # final leaves: retired with their bounds (the store is compacted later, so the
-            # indices in ``sel`` stay valid).
-            leaves = np.zeros(state.lo.shape[0], dtype=bool)
-            leaves[sel[final]] = True
-            state.retire(state.alive & leaves[:, None], compact=False)
-            sel, plo, phi, axis, cut = (
-                sel[~final],
-                plo[~final],
-                phi[~final],
-                axis[~final],
-                cut[~final],
-            )
-            rows = np.arange(sel.size)
-            if sel.size == 0:
-                continue
-        left_hi = phi.copy()
-        left_hi[rows, axis] = cut
-        right_lo = plo.copy()
-        right_lo[rows, axis] = cut
-        alive_sel, ub_sel = state.alive[sel], state.ub[sel]
-        state.remove(sel)
-        state.add(
-            np.concatenate([plo, right_lo]),
-            np.concatenate([left_hi, phi]),
-            np.concatenate([ub_sel, ub_sel]),
-            np.concatenate([alive_sel, alive_sel]),
-        )
-    tol = tolerance(state.inc)
-    remaining = np.max(np.where(state.alive, state.ub, -np.inf), axis=0, initial=-np.inf)
-    bound = np.maximum(np.maximum(state.pruned, remaining), state.inc)
-    state.record_boxes(state.lo, state.hi, state.ub)
-    return [
-        CertifiedMaximum(
-            bound=float(bound[i]),
-            best_value=float(state.inc[i]),
-            best_point=state.inc_point[i].copy(),
-            boxes=state.processed,
-            converged=bool(bound[i] - state.inc[i] <= tol[i]),
-            tolerance=float(tol[i]),
-        )
-        for i in range(k)
-    ]
+        state.split(state.select(active, batch, max_boxes))
+    return state.results(tolerance(state.inc))
+
+
+def _tolerance_rule(reference: float | ArrayLike | None, relative_tolerance: float,
+                    absolute_tolerance: float, k: int) -> Callable[[FloatArray], FloatArray]:
+    """``incumbents (K,) -> tolerances (K,)`` of :func:`certified_maxima` [objective units]."""
+    ref = None if reference is None else np.broadcast_to(np.asarray(reference, float), (k,))
+    rel = float(relative_tolerance)
+    absolute = float(absolute_tolerance)
+
+    def tolerance(incumbent: FloatArray) -> FloatArray:
+        scale = ref if ref is not None else np.maximum(incumbent, 0.0)
+        return rel * scale + absolute
+
+    return tolerance
 
 
 class _Search:
@@ -336,6 +261,106 @@ class _Search:
         self.inc_point = np.tile(0.5 * lo0 + 0.5 * hi0, (k, 1))
         m = start_lo.shape[0]
         self.add(start_lo, start_hi, np.full((m, k), np.inf), np.ones((m, k), bool), first)
+
+    def seed_incumbents(self, best_values: ArrayLike | None,
+                        best_points: ArrayLike | None) -> None:
+        """Raise the incumbents to the caller's values (at its points, else the midpoint)."""
+        if best_values is None:
+            return
+        k, d = self.k, self.lo0.size
+        given = np.asarray(best_values, dtype=np.float64).reshape(k)
+        points = (
+            np.asarray(best_points, dtype=np.float64).reshape(k, d)
+            if best_points is not None
+            else np.tile(0.5 * self.lo0 + 0.5 * self.hi0, (k, 1))
+        )
+        better = given > self.inc
+        self.inc = np.where(better, given, self.inc)
+        self.inc_point[better] = points[better]
+
+    def select(self, active: NDArray[np.intp], batch: int, max_boxes: int) -> NDArray[np.intp]:
+        """The boxes to split: per unconverged objective in ``active``, its boxes of largest
+        bound, ``batch`` in all and no more than ``max_boxes`` leaves room for."""
+        per = max(1, batch // active.size)
+        chosen = []
+        for obj in active:
+            score = np.where(self.alive[:, obj], self.ub[:, obj], -np.inf)
+            m = min(per, int(np.count_nonzero(self.alive[:, obj])))
+            top = np.argpartition(-score, m - 1)[:m] if m < score.size else np.arange(score.size)
+            chosen.append(top[self.alive[top, obj]])
+        sel = np.unique(np.concatenate(chosen))
+        room = (max_boxes - self.processed) // 2
+        if sel.size > room:
+            order = np.argsort(-np.max(np.where(self.alive[sel], self.ub[sel], -np.inf), axis=1))
+            sel = sel[order[:room]]
+        return sel
+
+    def split(self, sel: NDArray[np.intp]) -> None:
+        """Split each box of ``sel`` in two along its widest side relative to the original box
+        and bound the children; a box that cannot be split is retired as a final leaf."""
+        width0 = self.hi0 - self.lo0
+        splittable = width0 > 0
+        d = self.lo0.size
+        plo, phi = self.lo[sel], self.hi[sel]
+        middle = 0.5 * plo + 0.5 * phi
+        # A side can be cut when its middle lies strictly inside (not at the float resolution).
+        can_cut = splittable & (middle > plo) & (middle < phi)
+        rel_width = np.where(can_cut, (phi - plo) / np.where(splittable, width0, 1.0), 0.0)
+        rows = np.arange(sel.size)
+        if d:
+            axis = np.argmax(rel_width, axis=1)
+            cut = middle[rows, axis]
+            final = ~can_cut[rows, axis]
+        else:
+            axis = np.zeros(sel.size, dtype=np.intp)
+            cut = np.zeros(sel.size)
+            final = np.ones(sel.size, dtype=bool)
+        if np.any(final):
+            # Boxes that cannot be split (points, or at the floating-point resolution) are
+            # final leaves: retired with their bounds (the store is compacted later, so the
+            # indices in ``sel`` stay valid).
+            leaves = np.zeros(self.lo.shape[0], dtype=bool)
+            leaves[sel[final]] = True
+            self.retire(self.alive & leaves[:, None], compact=False)
+            sel, plo, phi, axis, cut = (
+                sel[~final],
+                plo[~final],
+                phi[~final],
+                axis[~final],
+                cut[~final],
+            )
+            rows = np.arange(sel.size)
+            if sel.size == 0:
+                return
+        left_hi = phi.copy()
+        left_hi[rows, axis] = cut
+        right_lo = plo.copy()
+        right_lo[rows, axis] = cut
+        alive_sel, ub_sel = self.alive[sel], self.ub[sel]
+        self.remove(sel)
+        self.add(
+            np.concatenate([plo, right_lo]),
+            np.concatenate([left_hi, phi]),
+            np.concatenate([ub_sel, ub_sel]),
+            np.concatenate([alive_sel, alive_sel]),
+        )
+
+    def results(self, tol: FloatArray) -> list[CertifiedMaximum]:
+        """The proven maxima, ``tol`` the final tolerances; the boxes left go to the record."""
+        remaining = np.max(np.where(self.alive, self.ub, -np.inf), axis=0, initial=-np.inf)
+        bound = np.maximum(np.maximum(self.pruned, remaining), self.inc)
+        self.record_boxes(self.lo, self.hi, self.ub)
+        return [
+            CertifiedMaximum(
+                bound=float(bound[i]),
+                best_value=float(self.inc[i]),
+                best_point=self.inc_point[i].copy(),
+                boxes=self.processed,
+                converged=bool(bound[i] - self.inc[i] <= tol[i]),
+                tolerance=float(tol[i]),
+            )
+            for i in range(self.k)
+        ]
 
     def _call_bounds(
         self, lo: FloatArray, hi: FloatArray, k: int | None
