@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -26,6 +26,7 @@ from .analysis import (
     proof_dict,
     prove,
 )
+from .certification import converged
 from .closure import NOT_PROVEN
 from .errormodel import Component, ErrorModel, WorkspaceBox, error_model
 from .errors import InfeasibleError, ProblemError
@@ -43,6 +44,7 @@ def requirement_cut(
     jacobian_at: NDArray,
     tolerances: NDArray,
     pose: NDArray,
+    limit: float | None = None,
 ) -> Cut:
     """The linear (worst case) or quadratic (rss) cut of a requirement at one pose.
 
@@ -62,6 +64,9 @@ def requirement_cut(
         The current tolerances (the direction of a vector cut). [mm, rad]
     pose
         The pose, kept with the cut. [mm, rad]
+    limit
+        The limit the cut holds the requirement to (default: the requirement's; lower where
+        the allocation keeps a proof margin). [mm or rad]
     """
     from .zonotope import zonotope_max_norm
 
@@ -78,7 +83,7 @@ def requirement_cut(
         requirement=index,
         kind="rss" if requirement.method == "rss" else "worst-case",
         coefficients=coefficients,
-        limit=requirement.limit,
+        limit=requirement.limit if limit is None else limit,
         pose=np.asarray(pose),
         direction=direction,
     )
@@ -119,6 +124,16 @@ class RequirementOracle:
             self._last = (key, (found.values, found.poses))
         return found.values, found.poses
 
+    def keep_margin(self, which: Sequence[int], margin: float) -> None:
+        """Hold the requirements ``which`` to ``(1 - margin)`` times their limits (the others
+        to their limits). [-]"""
+        self.limits = np.array([r.limit * (1.0 - margin if i in which else 1.0)
+                                for i, r in enumerate(self.requirements)])
+
+    def margined(self, cuts: Sequence[Cut]) -> list[Cut]:
+        """``cuts`` with the limits the oracle now holds their requirements to."""
+        return [replace(c, limit=float(self.limits[c.requirement])) for c in cuts]
+
     def violated(self, values: NDArray) -> list[int]:
         """The requirements whose worst cases ``values`` do not meet their limits."""
         return [i for i, (value, limit) in enumerate(zip(values, self.limits, strict=True))
@@ -129,7 +144,7 @@ class RequirementOracle:
         jacobians = self.model.jacobian(self.box.points(poses[list(which)]))
         return [
             requirement_cut(i, self.requirements[i], self.components[i], jacobians[k],
-                            tolerances, poses[i])
+                            tolerances, poses[i], float(self.limits[i]))
             for k, i in enumerate(which)
         ]
 
@@ -151,13 +166,19 @@ class RequirementOracle:
 
 @dataclass
 class RequirementOutcome:
+    """One requirement after allocation (internal units)."""
+
     requirement: Requirement
     result: ComponentResult
     marginal_cost: float | None  #: d(total cost)/d(limit), internal limit units.
+    #: The limit the allocation held the requirement to: its own, or ``(1 - proof margin)``
+    #: times it where the proof needed room. [mm or rad]
+    allocated_limit: float
 
     @property
     def binding(self) -> bool:
-        return self.result.worst_case >= self.requirement.limit * (1 - 1e-6)
+        """Whether the worst case is at the allocated limit (to 1e-6)."""
+        return self.result.worst_case >= self.allocated_limit * (1 - 1e-6)
 
 
 @dataclass
@@ -182,6 +203,7 @@ class AllocationResult:
     seconds: dict[str, float] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
     conditioning: Conditioning | None = None  #: Closed loops: their condition numbers.
+    proof_margin: float = 0.0  #: The proof margin allowed (:data:`PROOF_MARGIN`). [-]
 
     @property
     def gap(self) -> float | None:
@@ -217,6 +239,7 @@ class AllocationResult:
                 "component": r.component,
                 "method": r.method,
                 "limit": convert(r.limit, r.quantity),
+                "allocated_limit": convert(outcome.allocated_limit, r.quantity),
                 "worst_case": convert(result.worst_case, r.quantity),
                 "bound": None if result.bound is None else convert(result.bound, r.quantity),
                 "proof": proof_dict(result),
@@ -241,6 +264,7 @@ class AllocationResult:
             "parameters": parameters,
             "requirements": requirements,
             "certified": self.certified,
+            "proof_margin": self.proof_margin,
             "rounds": self.rounds,
             "cuts": self.cuts,
             "notes": self.notes,
@@ -331,6 +355,48 @@ class _Allocated:
         return np.asarray(self.exchange.solution.tolerances, dtype=float)
 
 
+PROOF_MARGIN = 0.002
+"""Default share below a requirement's limit that :func:`allocate` holds it to where the proof
+needs room (0.2 %). [-]
+
+A continuous tolerance class makes the binding requirement's worst case equal its limit to
+round-off, and no finite proof can show a bound that tight: where a requirement's proof has
+converged (its bound within the stopping rule of the worst case) but its bound is above a limit
+that the worst case meets within this margin, the allocation is made again with that
+requirement held to ``(1 - margin)`` times its limit, so that a certified answer exists at a
+cost within about the margin of the optimum. The answer with the margin is kept only when it
+certifies more requirements; the result reports each requirement's ``allocated_limit``."""
+
+MAX_PROOF_MARGIN = 0.05
+"""Largest proof margin accepted (``--proof-margin``). [-]"""
+
+
+def check_proof_margin(margin: Any) -> float:
+    """A proof margin, checked: a number from 0 to :data:`MAX_PROOF_MARGIN`. [-]
+
+    Raises
+    ------
+    ProblemError
+        Naming ``--proof-margin`` and the bounds.
+    """
+    if isinstance(margin, bool) or not isinstance(margin, (int, float)) or not (
+            0.0 <= margin <= MAX_PROOF_MARGIN):
+        raise ProblemError(f"a proof margin is a share of the limit from 0 to {MAX_PROOF_MARGIN}",
+                           key="--proof-margin", found=margin,
+                           expected=f"a number from 0 to {MAX_PROOF_MARGIN} (0.002 = 0.2 %)")
+    return float(margin)
+
+
+def needs_room(line: ComponentResult, margin: float) -> bool:
+    """Whether a requirement's proof needs room below its limit: not certified although the
+    proof converged (:func:`~tolalloc.certification.converged`) and the worst case meets the
+    limit within ``margin`` of it. [-]"""
+    if margin <= 0 or line.limit is None or line.bound is None or line.certified:
+        return False
+    return (line.limit * (1.0 - margin) < line.worst_case and meets(line.worst_case, line.limit)
+            and converged(line.bound, line.worst_case, line.limit))
+
+
 def _solve(problem: Problem, oracle: RequirementOracle, mode: Mode,
            initial_cuts: Sequence[Cut] = ()) -> tuple[ExchangeResult, list[ComponentResult]]:
     """The exchange to an optimum, and its requirement lines; InfeasibleError if none."""
@@ -360,7 +426,7 @@ def _certify(problem: Problem, oracle: RequirementOracle, mode: Mode, found: _Al
         active += [
             requirement_cut(v.requirement, oracle.requirements[v.requirement],
                             oracle.components[v.requirement], jacobians[k], found.tolerances,
-                            v.pose)
+                            v.pose, float(oracle.limits[v.requirement]))
             for k, v in enumerate(proven.violations)
         ]
         result, lines = _solve(problem, oracle, mode, active)
@@ -369,10 +435,11 @@ def _certify(problem: Problem, oracle: RequirementOracle, mode: Mode, found: _Al
 
 
 def _proven(problem: Problem, oracle: RequirementOracle, mode: Mode, found: _Allocated,
-            certify: bool, max_rounds: int, seconds: dict[str, float]
+            certify: bool, max_rounds: int, margin: float, seconds: dict[str, float]
             ) -> tuple[_Allocated, list[str]]:
-    """The proof step of :func:`allocate`: the answer with its proven bounds, and the notes on
-    what is not certified. Closed loops are not proven (:data:`tolalloc.closure.NOT_PROVEN`)."""
+    """The proof step of :func:`allocate`: the answer with its proven bounds (with a proof
+    margin where the proof needs room), and the notes on what is not certified. Closed loops
+    are not proven (:data:`tolalloc.closure.NOT_PROVEN`)."""
     if not certify:
         return found, ["proof skipped (--no-certify): no bound was computed"]
     if oracle.model.closure is not None:
@@ -380,8 +447,32 @@ def _proven(problem: Problem, oracle: RequirementOracle, mode: Mode, found: _All
                        "bound"]
     start = time.perf_counter()
     found = _certify(problem, oracle, mode, found, max_rounds)
+    found = _with_margin(problem, oracle, mode, found, margin, max_rounds)
     seconds["certification"] = time.perf_counter() - start
     return found, uncertified_notes(problem, found.lines)
+
+
+def _with_margin(problem: Problem, oracle: RequirementOracle, mode: Mode, found: _Allocated,
+                 margin: float, max_rounds: int) -> _Allocated:
+    """The answer again with a proof margin below the limits of the requirements whose proof
+    needs room (:func:`needs_room`), when that certifies more requirements; else ``found``
+    (and the oracle back at the limits)."""
+    which = [i for i, line in enumerate(found.lines) if needs_room(line, margin)]
+    if not which:
+        return found
+    oracle.keep_margin(which, margin)
+    try:
+        result, lines = _solve(problem, oracle, mode, oracle.margined(found.exchange.cuts))
+    except InfeasibleError:
+        oracle.keep_margin([], 0.0)
+        return found
+    tighter = _certify(problem, oracle, mode, _Allocated(
+        result, lines, found.rounds + result.rounds, len(result.cuts)), max_rounds)
+    if sum(line.certified for line in tighter.lines) > sum(line.certified for line in
+                                                             found.lines):
+        return tighter
+    oracle.keep_margin([], 0.0)
+    return found
 
 
 def uncertified_notes(problem: Problem, lines: Sequence[ComponentResult]) -> list[str]:
@@ -411,6 +502,7 @@ def allocate(
     model: ErrorModel | None = None,
     certify: bool = True,
     max_certification_rounds: int = 10,
+    proof_margin: float = PROOF_MARGIN,
 ) -> AllocationResult:
     """Least-cost tolerances meeting every requirement at every pose of the workspace.
 
@@ -430,6 +522,9 @@ def allocate(
     max_certification_rounds
         Largest number of proofs (each after an exchange that added the cuts of the
         violations the last one found).
+    proof_margin
+        Share below a requirement's limit that the allocation holds it to where its proof
+        needs room (see :data:`PROOF_MARGIN`); 0 allocates against the limits alone. [-]
 
     Returns
     -------
@@ -446,6 +541,7 @@ def allocate(
         When there is nothing to allocate (no requirement, no tolerance class).
     """
     _check_allocatable(problem)
+    proof_margin = check_proof_margin(proof_margin)
     clock = time.perf_counter()
     model = model or error_model(problem)
     box = WorkspaceBox.of(problem)
@@ -461,7 +557,7 @@ def allocate(
     found = _Allocated(result, lines, result.rounds, len(result.cuts))
     seconds["exchange"] = time.perf_counter() - start
     found, notes = _proven(problem, oracle, mode, found, certify, max_certification_rounds,
-                           seconds)
+                           proof_margin, seconds)
     found_conditioning = None if model.closure is None else conditioning(
         problem, model, box, np.array([line.at for line in found.lines]))
     solution = found.exchange.solution
@@ -473,7 +569,8 @@ def allocate(
     scale = max(abs(float(solution.total_cost)), 1e-300)
     marginal = {i: (0.0 if abs(v) * problem.requirements[i].limit <= 1e-7 * scale else float(v))
                 for i, v in solution.marginal_costs.items()}
-    outcomes = [RequirementOutcome(requirement, line, marginal.get(i, 0.0))
+    outcomes = [RequirementOutcome(requirement, line, marginal.get(i, 0.0),
+                                   float(oracle.limits[i]))
                 for i, (requirement, line) in enumerate(zip(problem.requirements, found.lines,
                                                             strict=True))]
     return AllocationResult(
@@ -495,6 +592,7 @@ def allocate(
         seconds=seconds,
         notes=notes,
         conditioning=found_conditioning,
+        proof_margin=proof_margin,
     )
 
 

@@ -70,6 +70,7 @@ __all__ = [
     "Violation",
     "block_enclosure",
     "certify",
+    "converged",
     "forget_proofs",
     "proof_cache",
 ]
@@ -596,12 +597,27 @@ def _reach(model: ErrorModel, box: WorkspaceBox, tolerances: NDArray, targets: l
         return {}
     stages = rotation_stages(model, box, tolerances, targets[0].component.output)
     rooms = {t: relative_tolerance * _reference(incumbent[t][0], limits.get(t)) for t in reads}
+    aimed = {t: _room_below_limit(incumbent[t][0], limits.get(t), rooms[t]) for t in reads}
     found: dict[Target, _Found] = {}
     for coordinates in (False, True):
         group = {t: how for t, how in reads.items() if (how != "norm") == coordinates}
         if group:
+            found |= _reach_group(stages, group, incumbent, limits, aimed, coordinates)
+        # Proving the limit may need more polygon pieces than the points allow: then the
+        # stopping rule's room.
+        group = {t: how for t, how in group.items() if t not in found and aimed[t] < rooms[t]}
+        if group:
             found |= _reach_group(stages, group, incumbent, limits, rooms, coordinates)
     return found
+
+
+def _room_below_limit(best: float, limit: float | None, room: float) -> float:
+    """The room a bound may take above the best value: the stopping rule's ``room``, or less
+    when the limit lies inside it, so that the bound proves the limit (as the branch and
+    bound's second search does, down to :data:`MIN_MARGIN`). [mm or rad]"""
+    if limit is None or not best < limit < best + room or (limit - best) / limit <= MIN_MARGIN:
+        return room
+    return limit - best
 
 
 def _reach_group(stages: list[RotationStage], reads: dict[Target, str],
@@ -638,6 +654,25 @@ def _reach_group(stages: list[RotationStage], reads: dict[Target, str],
     return found
 
 
+def converged(bound: float, best: float, limit: float | None,
+              relative_tolerance: float = RELATIVE_TOLERANCE) -> bool:
+    """Whether a proof met its stopping rule: ``bound`` within ``relative_tolerance`` of the
+    larger of the limit and the best value found above that value.
+
+    Parameters
+    ----------
+    bound
+        The proven upper bound. [mm or rad]
+    best
+        The largest value found (a genuine value). [mm or rad]
+    limit
+        The requirement's limit, or None. [mm or rad]
+    relative_tolerance
+        The stopping rule's share. [-]
+    """
+    return bound - best <= relative_tolerance * _reference(best, limit)
+
+
 def _reference(best: float, limit: float | None) -> float:
     """What the stopping rule's relative tolerance is a share of: the larger of the limit and
     the best value found (the value alone without a limit). [mm or rad]"""
@@ -669,7 +704,7 @@ def _reusable(
     meets the stopping rule (its bound within ``relative_tolerance`` of the reference above
     the best value, see :func:`_reference`) and proves every limit."""
     return all(
-        bound - value <= relative_tolerance * _reference(value, limits.get(t))
+        converged(bound, value, limits.get(t), relative_tolerance)
         and (t not in limits or bound <= limits[t])
         for t, (bound, _, value, _, _) in found.items()
     )

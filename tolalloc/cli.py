@@ -646,6 +646,10 @@ def allocate(
     certify: Annotated[bool, typer.Option(
         "--certify/--no-certify", help="Prove every requirement's bound over the continuous "
         "workspace (default). --no-certify is faster and reports certified: false.")] = True,
+    proof_margin: Annotated[float, typer.Option(
+        "--proof-margin", help="Share below a requirement's limit (0 to 0.05) that the "
+        "allocation holds it to where the proof needs room to certify a limit the worst "
+        "case meets almost exactly; reported as allocated_limit.", metavar="SHARE")] = 0.002,
     json_output: JsonOption = False,
     xlsx: XlsxOption = None,
     quiet: QuietOption = False,
@@ -654,11 +658,13 @@ def allocate(
 
     def body() -> int:
         from .allocation import allocate as compute
+        from .allocation import check_proof_margin
 
+        margin = check_proof_margin(proof_margin)
         _xlsx_ready(xlsx)
         problem = _load(file)
         with _progress("allocate", quiet):
-            result = compute(problem, mode=mode, certify=certify)
+            result = compute(problem, mode=mode, certify=certify, proof_margin=margin)
         document = result.to_dict()
         _write_xlsx(xlsx, "allocate", document, problem)
         return _emit(json_output, document,
@@ -730,7 +736,8 @@ def _render_requirements(problem: Problem, console: Console, document: dict[str,
         poses.add_row(label, _pose_text(problem, line["at"]))
     _print(console, requirements, poses)
     if any(line["binding"] for line in document["requirements"]):
-        console.print("* binding: the worst case reaches the limit.")
+        console.print("* binding: the worst case reaches the limit it was allocated against.")
+    _render_margins(problem, console, document)
     if document.get("marginal_cost_source") == "relaxation":
         console.print("Marginal costs: cost saved per unit of extra limit, from the duals of the "
                       "continuous relaxation (the exact cost of a discrete choice is a step "
@@ -738,6 +745,19 @@ def _render_requirements(problem: Problem, console: Console, document: dict[str,
     else:
         console.print("Marginal costs: cost saved per unit of extra limit, from the duals of the "
                       "convex programme.")
+
+
+def _render_margins(problem: Problem, console: Console, document: dict[str, Any]) -> None:
+    """The requirements allocated against a limit below their own (the proof margin)."""
+    for line in document["requirements"]:
+        allocated = line.get("allocated_limit")
+        if allocated is None or allocated >= line["limit"]:
+            continue
+        unit = _component_unit(problem, line["output"], line["component"])
+        console.print(
+            f"Proof margin: {line['output']}.{line['component']} was allocated against "
+            f"{fmt(allocated)} {unit}, {fmt(100 * (1 - allocated / line['limit']), 3)} % below "
+            "its limit, so that its proof has room (--proof-margin).", markup=False)
 
 
 def _render_certification(console: Console, document: dict[str, Any], certify: bool) -> None:

@@ -1,0 +1,98 @@
+"""Proofs on six- and seven-axis arms: the rotation error of the tool proven within 1 % over
+the whole workspace (reachable-set propagation), a violation shown at a genuine pose, and a
+limit inside the stopping rule's room proven rather than left open.
+
+Independent references: the error model's own worst case evaluated afresh
+(:func:`tolalloc.measures.component_values` on the Jacobian) at the reported pose and at
+dense random samples of the workspace — a sampled value is attained, so it can never exceed
+a proven bound.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tolalloc.analysis import analyze, baseline_tolerances
+from tolalloc.errormodel import WorkspaceBox, error_model
+from tolalloc.measures import component_values
+from tolalloc.problem import loads_problem
+
+ROOT = Path(__file__).resolve().parents[1]
+SAMPLES = 100_000
+
+
+def _tool_axis_only(name: str, limit: str | None = None) -> str:
+    """The problem file without its tool point (output and requirement), its tool-axis limit
+    replaced by ``limit`` when given."""
+    text = (ROOT / "problems" / name).read_text(encoding="utf-8")
+    head, rest = text.split("[outputs]", 1)
+    requirements = rest.split("[[requirements]]")
+    axis = next(r for r in requirements if '"tool_axis"' in r)
+    tail = "[workspace]" + axis.split("[workspace]", 1)[1] if "[workspace]" in axis else ""
+    axis = axis.split("[workspace]", 1)[0]
+    if limit is not None:
+        lines = [f"limit = {limit}" if line.startswith("limit") else line
+                 for line in axis.splitlines()]
+        axis = "\n".join(lines) + "\n"
+    frame = next(line for line in rest.splitlines() if line.startswith("tool_axis"))
+    return f"{head}[outputs]\n{frame}\n\n[[requirements]]{axis}\n{tail}"
+
+
+def _sampled_maximum(problem, tolerances, component: str) -> float:
+    """The largest worst case of the tool axis at uniformly random poses."""
+    model, box = error_model(problem), WorkspaceBox.of(problem)
+    rng = np.random.default_rng(7)
+    best = 0.0
+    for _ in range(SAMPLES // 20_000):
+        poses = box.lower + (box.upper - box.lower) * rng.random((20_000, box.lower.size))
+        jacobian = model.jacobian(box.points(poses))
+        values = component_values(model, jacobian, tolerances,
+                                  [model.component("tool_axis", component)], "worst-case")
+        best = max(best, float(values.max()))
+    return best
+
+
+def _line(result, component: str):
+    return next(r for r in result.results if r.component.output == "tool_axis"
+                and r.component.name == component and r.method == "worst-case")
+
+
+@pytest.mark.parametrize("name", ["six_joint_arm.toml", "panda_arm.toml"])
+def test_tool_axis_angle_is_proven_within_one_percent(name):
+    problem = loads_problem(_tool_axis_only(name))
+    result = analyze(problem)
+    line = _line(result, "angle")
+    assert line.proof is not None and line.proof.method == "reachable set"
+    assert line.bound <= 1.01 * line.worst_case
+    sampled = _sampled_maximum(problem, baseline_tolerances(problem), "angle")
+    assert sampled <= line.bound
+    assert line.worst_case >= 0.99 * sampled  # the search is not worse than dense sampling
+
+
+def test_an_under_toleranced_arm_is_shown_to_violate_at_a_genuine_pose():
+    problem = loads_problem(_tool_axis_only("six_joint_arm.toml", limit="0.012"))
+    result = analyze(problem)
+    line = _line(result, "angle")
+    assert line.ok is False and not result.certified
+    model, box = error_model(problem), WorkspaceBox.of(problem)
+    jacobian = model.jacobian(box.points(np.asarray(line.at)[None, :]))
+    again = component_values(model, jacobian, baseline_tolerances(problem),
+                             [line.component], "worst-case")[0, 0]
+    assert again == pytest.approx(line.worst_case, rel=1e-9)
+    assert again > line.limit
+
+
+def test_a_limit_inside_the_stopping_rule_is_proven():
+    # A limit 0.5 % above the six-joint arm's baseline tool-axis worst case (about 0.039 deg)
+    # lies inside the 1 % stopping rule, so the proof must go on until its bound is below the
+    # limit, as it does for the branch and bound.
+    baseline = analyze(loads_problem(_tool_axis_only("six_joint_arm.toml")), certify=False)
+    worst = float(np.degrees(_line(baseline, "angle").worst_case))
+    problem = loads_problem(_tool_axis_only("six_joint_arm.toml", limit=repr(1.005 * worst)))
+    result = analyze(problem)
+    line = _line(result, "angle")
+    assert line.bound <= line.limit < line.worst_case * 1.01
+    assert result.certified
