@@ -318,12 +318,12 @@ def run_single_programme(grid: int, timeout: float) -> tuple[dict, dict | None, 
 def report_single(problem: Problem, model: ErrorModel, reference: Exchanged | None, grid: int,
                   timeout: float) -> None:
     built, solved, seconds, ended = run_single_programme(grid, timeout)
-    label, claim = f"target (grid {grid})", f"exchange >= {RATIO_TARGET:.0f}x faster, same answer"
+    heading, claim = f"target (grid {grid})", f"exchange >= {RATIO_TARGET:.0f}x faster, same answer"
     print(f"(b) single programme over the dense grid ({grid} per motion variable; "
           f"child process, time limit {timeout:.0f} s)")
     if not built:
         print(f"  did not finish building its cuts in {seconds:.0f} s")
-        print(f"{label:<19}{claim}: "
+        print(f"{heading:<19}{claim}: "
               "not met (no answer in time)")
         return
     for label, variables, poses, per_pose in built["counts"]:
@@ -341,7 +341,7 @@ def report_single(problem: Problem, model: ErrorModel, reference: Exchanged | No
             print(f"  ratio            > {least / reference.wall:.0f}x wall against allocate "
                   f"({reference.wall:.3f} s), > {least / reference.pure_wall:.0f}x against "
                   f"the pure exchange (lower bounds: build + {elapsed:.1f} s of solve)")
-        print(f"{label:<19}{claim}: "
+        print(f"{heading:<19}{claim}: "
               "not met (no answer in time: the answer is not known to be the same)")
         return
     print(f"  solve            {solved['solve_wall']:.3f} s wall, {solved['solve_cpu']:.3f} s "
@@ -380,7 +380,7 @@ def report_single(problem: Problem, model: ErrorModel, reference: Exchanged | No
           f"{solved['solve_wall'] / reference.wall:.1f}x; against the pure exchange "
           f"{total / reference.pure_wall:.1f}x")
     verdict = "met" if ratio >= RATIO_TARGET and same else "not met"
-    print(f"{label:<19}{claim}: "
+    print(f"{heading:<19}{claim}: "
           f"{verdict} ({ratio:.1f}x; same answer {'yes' if same else 'no'})")
 
 
@@ -469,10 +469,12 @@ def run_measured(command: list[str], timeout: float | None = None) -> Run:
         return Run(code, wall, cpu, peak, stdout, stderr, exact_peak=timed)
 
 
-def import_seconds(repeat: int = 5) -> tuple[float, list[float]]:
-    """Median wall time of a process that only imports casadi, cvxpy and numpy. [s]"""
-    walls = [run_measured([sys.executable, "-c", IMPORTS]).wall for _ in range(repeat)]
-    return statistics.median(walls), walls
+def import_seconds(repeat: int = 5) -> tuple[float, float, list[float]]:
+    """Median wall and cpu time of a process that only imports casadi, cvxpy and numpy, and
+    the walls. [s]"""
+    done = [run_measured([sys.executable, "-c", IMPORTS]) for _ in range(repeat)]
+    walls = [r.wall for r in done]
+    return statistics.median(walls), statistics.median(r.cpu for r in done), walls
 
 
 @dataclass
@@ -536,9 +538,9 @@ def processes(names: list[str], timeout: float, flagship_repeat: int) -> None:
     """(c); the flagship's process is run ``flagship_repeat`` times (its ratio to the import
     time is a median against a median), every other once."""
     print("(c) tolalloc allocate PROBLEM --json, one fresh process each (certification on)")
-    imports, walls = import_seconds()
-    print(f"  import baseline  {imports:.3f} s wall (median of {len(walls)}: {runs(walls)}) "
-          f"for python -c \"{IMPORTS}\"")
+    imports, imports_cpu, walls = import_seconds()
+    print(f"  import baseline  {imports:.3f} s wall, {imports_cpu:.3f} s cpu (median of "
+          f"{len(walls)}: {runs(walls)}) for python -c \"{IMPORTS}\"")
     done: dict[str, Allocated] = {}
     for name in names:
         path = problem_path(name)
@@ -568,12 +570,16 @@ def processes(names: list[str], timeout: float, flagship_repeat: int) -> None:
               "time: not measured")
     else:
         ratio = flagship.run.wall / imports
+        cpu_ratio = flagship.run.cpu / imports_cpu
         ok = flagship.certified and ratio <= IMPORT_RATIO_TARGET
-        print(f"ratio              flagship allocate / import time = {ratio:.2f}x "
-              f"({flagship.run.wall:.2f} s / {imports:.2f} s)")
+        print(f"ratio              flagship allocate / import time = {ratio:.2f}x wall "
+              f"({flagship.run.wall:.2f} s / {imports:.2f} s), {cpu_ratio:.2f}x cpu "
+              f"({flagship.run.cpu:.2f} s / {imports_cpu:.2f} s)")
         print(f"target             flagship allocate <= {IMPORT_RATIO_TARGET:.0f}x the import "
-              f"time, certified: {'met' if ok else 'not met'} ({ratio:.2f}x, certified="
-              f"{flagship.certified})")
+              f"time, certified: {'met' if ok else 'not met'} ({ratio:.2f}x wall, certified="
+              f"{flagship.certified}; on cpu time "
+              f"{'met' if flagship.certified and cpu_ratio <= IMPORT_RATIO_TARGET else 'not met'}"
+              f", {cpu_ratio:.2f}x)")
     print(f"target             six-joint arm certified <= {ARM_TARGET:.0f} s: "
           f"{verdict(done.get('six_joint_arm'), ARM_TARGET)}")
     print(f"target             seven-axis arm certified <= {SEVEN_AXIS_TARGET:.0f} s: "
