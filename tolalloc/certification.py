@@ -589,8 +589,8 @@ def _reach(model: ErrorModel, box: WorkspaceBox, tolerances: NDArray, targets: l
            relative_tolerance: float) -> dict[Target, _Found]:
     """The rotation errors of a serial chain (:mod:`tolalloc.proof.reach`), bounded over the
     whole workspace at once: the targets whose bound meets the stopping rule (within the
-    tolerance of the best value found, or below the limit). The norm and the coordinates are
-    propagated once each, with the smallest room any of their targets allows."""
+    tolerance of the best value found, or below the limit), from one propagation with the
+    smallest room any of them allows."""
     reads = {t: how for t in targets if t.method == "worst-case"
              and (how := rotation_component(model, t.component)) is not None}
     if not reads:
@@ -598,16 +598,15 @@ def _reach(model: ErrorModel, box: WorkspaceBox, tolerances: NDArray, targets: l
     stages = rotation_stages(model, box, tolerances, targets[0].component.output)
     rooms = {t: relative_tolerance * _reference(incumbent[t][0], limits.get(t)) for t in reads}
     aimed = {t: _room_below_limit(incumbent[t][0], limits.get(t), rooms[t]) for t in reads}
-    found: dict[Target, _Found] = {}
-    for coordinates in (False, True):
-        group = {t: how for t, how in reads.items() if (how != "norm") == coordinates}
-        if group:
-            found |= _reach_group(stages, group, incumbent, limits, aimed, coordinates)
-        # Proving the limit may need more polygon pieces than the points allow: then the
-        # stopping rule's room.
-        group = {t: how for t, how in group.items() if t not in found and aimed[t] < rooms[t]}
-        if group:
-            found |= _reach_group(stages, group, incumbent, limits, rooms, coordinates)
+    # The coordinates' propagation bounds the norm too: one propagation serves every target.
+    found = _reach_group(stages, reads, incumbent, limits, aimed,
+                         any(how != "norm" for how in reads.values()))
+    # Proving the limit may need more polygon pieces than the points allow: then the stopping
+    # rule's room.
+    rest = {t: how for t, how in reads.items() if t not in found and aimed[t] < rooms[t]}
+    if rest:
+        found |= _reach_group(stages, rest, incumbent, limits, rooms,
+                              any(how != "norm" for how in rest.values()))
     return found
 
 
@@ -623,7 +622,8 @@ def _room_below_limit(best: float, limit: float | None, room: float) -> float:
 def _reach_group(stages: list[RotationStage], reads: dict[Target, str],
                  incumbent: dict[Target, tuple[float, NDArray]], limits: dict[Target, float],
                  rooms: dict[Target, float], coordinates: bool) -> dict[Target, _Found]:
-    """The norm's targets, or the coordinates', from one propagation with the smallest room.
+    """The targets (the norm alone, or with coordinates) from one propagation with the
+    smallest room.
 
     When a bound misses its room only because the best value found lies below the true
     maximum (the bound less the polygons' excess, a value the relaxation may reach, is already
