@@ -49,8 +49,11 @@ def _sampled_maximum(problem, tolerances, component: str) -> float:
     for _ in range(SAMPLES // 20_000):
         poses = box.lower + (box.upper - box.lower) * rng.random((20_000, box.lower.size))
         jacobian = model.jacobian(box.points(poses))
+        # The vertex-ascent value: attained by a deviation vertex, so never above the exact
+        # worst case (and a hundred times cheaper than the exact zonotope maximum).
         values = component_values(model, jacobian, tolerances,
-                                  [model.component("tool_axis", component)], "worst-case")
+                                  [model.component("tool_axis", component)], "worst-case",
+                                  exact=False)
         best = max(best, float(values.max()))
     return best
 
@@ -86,13 +89,39 @@ def test_an_under_toleranced_arm_is_shown_to_violate_at_a_genuine_pose():
 
 
 def test_a_limit_inside_the_stopping_rule_is_proven():
-    # A limit 0.5 % above the six-joint arm's baseline tool-axis worst case (about 0.039 deg)
-    # lies inside the 1 % stopping rule, so the proof must go on until its bound is below the
-    # limit, as it does for the branch and bound.
+    # A limit 0.3 % above the six-joint arm's baseline tool-axis worst case (about 0.039 deg)
+    # lies inside the 1 % stopping rule and below the bound that rule gives (about 0.5 % above
+    # the worst case), so the proof must go on until its bound is below the limit, as it does
+    # for the branch and bound.
     baseline = analyze(loads_problem(_tool_axis_only("six_joint_arm.toml")), certify=False)
     worst = float(np.degrees(_line(baseline, "angle").worst_case))
-    problem = loads_problem(_tool_axis_only("six_joint_arm.toml", limit=repr(1.005 * worst)))
+    problem = loads_problem(_tool_axis_only("six_joint_arm.toml", limit=repr(1.003 * worst)))
     result = analyze(problem)
     line = _line(result, "angle")
+    assert line.proof is not None and line.proof.method == "reachable set"
     assert line.bound <= line.limit < line.worst_case * 1.01
     assert result.certified
+
+
+def test_a_propagation_that_misses_its_room_still_bounds_the_worst_case(monkeypatch):
+    # An incumbent far below the true maximum leaves the reachable-set bound outside the
+    # stopping rule's room, and a branch and bound of 300 boxes cannot close the gap on six
+    # variables: the reported bound is the tighter of the two proofs, never the looser one.
+    from tolalloc import certification
+    from tolalloc.certification import ProofLine, certify
+    from tolalloc.measures import Target
+
+    problem = loads_problem(_tool_axis_only("six_joint_arm.toml"))
+    model, box = error_model(problem), WorkspaceBox.of(problem)
+    tolerances = baseline_tolerances(problem)
+    target = Target(model.component("tool_axis", "angle"), "worst-case")
+    sampled = _sampled_maximum(problem, tolerances, "angle")
+    line = ProofLine(target, 0.3 * sampled, box.nominal.copy())
+    proven = certify(model, box, tolerances, [line], max_boxes=300).lines[0]
+    assert proven.method == "reachable set" and proven.boxes == 0
+    certification.forget_proofs(model)
+    monkeypatch.setattr(certification, "rotation_component", lambda *_: None)
+    alone = certify(model, box, tolerances, [line], max_boxes=300).lines[0]
+    assert alone.method == "branch and bound"
+    assert sampled <= proven.bound < alone.bound
+    assert proven.bound <= 1.05 * sampled

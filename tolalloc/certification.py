@@ -572,7 +572,8 @@ def _prove(model: ErrorModel, box: WorkspaceBox, tolerances: NDArray, targets: l
     """Proven bound, best pose and best value of every target of one output: by the
     reachable-set propagation where it applies and meets the stopping rule, by the branch and
     bound for the others."""
-    found = _reach(model, box, tolerances, targets, incumbent, limits, relative_tolerance)
+    found, loose = _reach(model, box, tolerances, targets, incumbent, limits,
+                          relative_tolerance)
     groups: dict[tuple[int, ...], list[Target]] = {}
     for target in targets:
         if target not in found:
@@ -581,33 +582,39 @@ def _prove(model: ErrorModel, box: WorkspaceBox, tolerances: NDArray, targets: l
         # The variables the group's values do not depend on are held at one value.
         found |= _OutputProof(model, box.fixing(fixed), tolerances, group, incumbent, limits,
                               relative_tolerance, max_boxes).run()
+    # A propagation that missed the stopping rule still proved its bound: the tighter wins.
+    for target, candidate in loose.items():
+        if candidate.bound < found[target].bound:
+            found[target] = found[target]._replace(
+                bound=max(candidate.bound, found[target].value), boxes=0, method="reachable set")
     return found
 
 
 def _reach(model: ErrorModel, box: WorkspaceBox, tolerances: NDArray, targets: list[Target],
            incumbent: dict[Target, tuple[float, NDArray]], limits: dict[Target, float],
-           relative_tolerance: float) -> dict[Target, _Found]:
+           relative_tolerance: float) -> tuple[dict[Target, _Found], dict[Target, _Found]]:
     """The rotation errors of a serial chain (:mod:`tolalloc.proof.reach`), bounded over the
-    whole workspace at once: the targets whose bound meets the stopping rule (within the
-    tolerance of the best value found, or below the limit), from one propagation with the
-    smallest room any of them allows."""
+    whole workspace at once, from one propagation with the smallest room any of them allows:
+    the targets whose bound meets the stopping rule (within the tolerance of the best value
+    found, or below the limit), and the tightest bounds of the others."""
     reads = {t: how for t in targets if t.method == "worst-case"
              and (how := rotation_component(model, t.component)) is not None}
     if not reads:
-        return {}
+        return {}, {}
     stages = rotation_stages(model, box, tolerances, targets[0].component.output)
     rooms = {t: relative_tolerance * _reference(incumbent[t][0], limits.get(t)) for t in reads}
     aimed = {t: _room_below_limit(incumbent[t][0], limits.get(t), rooms[t]) for t in reads}
     # The coordinates' propagation bounds the norm too: one propagation serves every target.
+    loose: dict[Target, _Found] = {}
     found = _reach_group(stages, reads, incumbent, limits, aimed,
-                         any(how != "norm" for how in reads.values()))
+                         any(how != "norm" for how in reads.values()), loose)
     # Proving the limit may need more polygon pieces than the points allow: then the stopping
     # rule's room.
     rest = {t: how for t, how in reads.items() if t not in found and aimed[t] < rooms[t]}
     if rest:
         found |= _reach_group(stages, rest, incumbent, limits, rooms,
-                              any(how != "norm" for how in rest.values()))
-    return found
+                              any(how != "norm" for how in rest.values()), loose)
+    return found, {t: candidate for t, candidate in loose.items() if t not in found}
 
 
 def _room_below_limit(best: float, limit: float | None, room: float) -> float:
@@ -621,9 +628,10 @@ def _room_below_limit(best: float, limit: float | None, room: float) -> float:
 
 def _reach_group(stages: list[RotationStage], reads: dict[Target, str],
                  incumbent: dict[Target, tuple[float, NDArray]], limits: dict[Target, float],
-                 rooms: dict[Target, float], coordinates: bool) -> dict[Target, _Found]:
+                 rooms: dict[Target, float], coordinates: bool,
+                 loose: dict[Target, _Found]) -> dict[Target, _Found]:
     """The targets (the norm alone, or with coordinates) from one propagation with the
-    smallest room.
+    smallest room; a bound that misses its room goes to ``loose`` (the tightest of each).
 
     When a bound misses its room only because the best value found lies below the true
     maximum (the bound less the polygons' excess, a value the relaxation may reach, is already
@@ -641,11 +649,14 @@ def _reach_group(stages: list[RotationStage], reads: dict[Target, str],
             best, pose = incumbent[target]
             value = reach.norm if how == "norm" else reach.coordinates["xyz".index(how)]
             bound = max(value, best)
+            proven = _Found(bound, np.asarray(pose, dtype=float).copy(), float(best), 0,
+                            "reachable set")
             if bound - best <= rooms[target] or (target in limits and bound <= limits[target]):
-                found[target] = _Found(bound, np.asarray(pose, dtype=float).copy(),
-                                       float(best), 0, "reachable set")
+                found[target] = proven
             else:
                 shortfall = max(shortfall, value - reach.excess - best)
+                if target not in loose or bound < loose[target].bound:
+                    loose[target] = proven
         missing = [t for t in reads if t not in found]
         budget = REACH_SHARE * (min(rooms[t] for t in missing) - shortfall) if missing else 0.0
         if budget <= 0.1 * REACH_SHARE * least:
