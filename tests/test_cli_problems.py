@@ -33,6 +33,9 @@ PROBLEM_FILES = [path for path in ALL_FILES if not is_study(path)]
 STUDY_FILES = [path for path in ALL_FILES if is_study(path)]
 IDS = [path.name for path in PROBLEM_FILES]
 DEG = math.pi / 180.0
+#: Whose proof takes a minute (a seven-axis arm's tool point, 60 000 boxes): analysed here
+#: without it; their proofs are tested in test_arm_proofs and timed by the benchmarks.
+SEARCHED_ONLY = {"panda_arm.toml", "panda_arm_full.toml"}
 RESULT_KEYS = {"output", "component", "method", "worst_case", "at", "bound", "limit", "ok",
                "contributions"}
 
@@ -146,7 +149,8 @@ def test_analyze(path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
         return computed[-1]
 
     monkeypatch.setattr(tolalloc.analysis, "analyze", recording)
-    result = invoke("analyze", path, "--json")
+    searched_only = path.name in SEARCHED_ONLY
+    result = invoke("analyze", path, "--json", *(["--no-certify"] if searched_only else []))
     assert_clean(result)
     assert len(computed) == 1
     document = json_of(result)
@@ -166,7 +170,9 @@ def test_analyze(path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
         assert line["method"] in ("worst-case", "rss")
         assert set(line["at"]) == motion
         assert line["worst_case"] >= 0
-        if line["bound"] is not None:
+        if searched_only:
+            assert line["bound"] is None
+        elif line["bound"] is not None:
             assert line["bound"] >= line["worst_case"] * (1 - 1e-9)
         assert (line["limit"] is None) == (line["ok"] is None)
         shares = line["contributions"]
@@ -278,3 +284,18 @@ def test_invalid_input_exits_2(arguments: tuple[str, ...]) -> None:
     result = invoke(*arguments)
     assert_clean(result, 2)
     assert "error" in result.output
+
+
+def test_analyze_without_the_proof_reports_no_bound() -> None:
+    """`analyze --no-certify`: the same worst cases as with the proof (the search is the same),
+    every bound null, not certified, and no limit shown as proven (`unproven` or `NO`)."""
+    searched = json_of(invoke("analyze", "--json", "--no-certify"))
+    proven = json_of(invoke("analyze", "--json"))
+    assert searched["certified"] is False and proven["certified"] is False  # exit.norm fails
+    assert all(line["bound"] is None for line in searched["results"])
+    assert [line["worst_case"] for line in searched["results"]] == pytest.approx(
+        [line["worst_case"] for line in proven["results"]], rel=1e-12)
+    table = invoke("analyze", "--no-certify")
+    assert_clean(table)
+    assert "yes" not in table.output.replace("every", "")
+    assert "unproven" in table.output

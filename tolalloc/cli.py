@@ -123,6 +123,9 @@ XlsxOption = Annotated[Optional[Path], typer.Option(  # noqa: UP045
     "--xlsx", help="Also write the tables to this Excel workbook (pip install "
     '"tolalloc[xlsx]").', show_default=False, metavar="PATH")]
 QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="Show no progress on stderr.")]
+CertifyOption = Annotated[bool, typer.Option(
+    "--certify/--no-certify", help="Prove every requirement's bound over the continuous "
+    "workspace (default). --no-certify is faster and reports certified: false.")]
 
 
 def _console(stderr: bool = False) -> Console:
@@ -545,8 +548,9 @@ def _render_sensitivity(problem: Problem, result: SensitivityResult) -> None:
 
 
 @app.command()
-def analyze(file: FileArgument = None, json_output: JsonOption = False,
-            xlsx: XlsxOption = None, quiet: QuietOption = False) -> None:
+def analyze(file: FileArgument = None, certify: CertifyOption = True,
+            json_output: JsonOption = False, xlsx: XlsxOption = None,
+            quiet: QuietOption = False) -> None:
     """Errors of the baseline tolerances over the whole workspace."""
 
     def body() -> int:
@@ -555,7 +559,7 @@ def analyze(file: FileArgument = None, json_output: JsonOption = False,
         _xlsx_ready(xlsx)
         problem = _load(file)
         with _progress("analyze", quiet):
-            result = compute(problem)
+            result = compute(problem, certify=certify)
         _write_xlsx(xlsx, "analyze", result.to_dict(), problem)
         return _emit(json_output, result.to_dict(), lambda: _render_analysis(problem, result))
 
@@ -567,6 +571,8 @@ def _verdict(line: dict[str, Any]) -> str:
     or met by every worst case found but not proven (unproven)."""
     if line["ok"] is None:
         return "-"
+    if line["ok"] and line["bound"] is None:
+        return "[yellow]unproven[/]"
     if line["ok"]:
         return "[green]yes[/]"
     if line["bound"] is not None and line["worst_case"] <= line["limit"]:
@@ -643,9 +649,7 @@ def allocate(
         "--mode", help="exact: discrete catalogues by an exact mixed-integer programme (zero "
         "gap); relaxed: every catalogue relaxed to a continuous tolerance (a lower bound).")
     ] = "exact",
-    certify: Annotated[bool, typer.Option(
-        "--certify/--no-certify", help="Prove every requirement's bound over the continuous "
-        "workspace (default). --no-certify is faster and reports certified: false.")] = True,
+    certify: CertifyOption = True,
     proof_margin: Annotated[float, typer.Option(
         "--proof-margin", help="Share below a requirement's limit (0 to 0.05) that the "
         "allocation holds it to where the proof needs room to certify a limit the worst "
