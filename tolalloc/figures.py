@@ -120,113 +120,185 @@ def _distinct_formatter() -> Any:
     return Distinct()
 
 
-def _map_panel(figure: Figure, axes: Any, cax: Any, error_map: ErrorMap, item: Any,
-               surface: bool) -> None:
-    from matplotlib import colors, ticker
+@dataclass(frozen=True, eq=False)  # holds arrays: compared by identity
+class _Panel:
+    """One component's panel of an error map: its grid, values, extremes and colours."""
 
-    x, y = error_map.x_values, error_map.y_values
-    mesh_x, mesh_y = np.meshgrid(x, y)
-    z = item.values
-    low, high = item.min, item.max
-    constant = is_constant(z)
-    diverging = error_map.signed and low < 0 < high
-    if diverging:
-        bound = max(-low, high)
-        norm: Any = colors.TwoSlopeNorm(vcenter=0.0, vmin=-bound, vmax=bound)
-        cmap = "RdBu_r"
-    elif constant:
-        pad = max(abs(low) * 0.05, 1e-12)
-        norm = colors.Normalize(vmin=low - pad, vmax=high + pad)
-        cmap = "viridis"
-    else:
-        norm = colors.Normalize(vmin=low, vmax=high)
-        cmap = "viridis"
-    def formatter() -> Any:  # one per axis: a formatter belongs to the axis it formats
-        if constant:
+    error_map: ErrorMap
+    item: Any  # a MapComponent
+    mesh_x: np.ndarray
+    mesh_y: np.ndarray
+    low: float
+    high: float
+    constant: bool
+    norm: Any
+    cmap: str
+
+    @classmethod
+    def of(cls, error_map: ErrorMap, item: Any) -> _Panel:
+        """The panel of ``item``, with the colour scale its values call for."""
+        from matplotlib import colors
+
+        mesh_x, mesh_y = np.meshgrid(error_map.x_values, error_map.y_values)
+        low, high = item.min, item.max
+        constant = is_constant(item.values)
+        norm: Any
+        if error_map.signed and low < 0 < high:  # diverging about zero
+            bound = max(-low, high)
+            norm = colors.TwoSlopeNorm(vcenter=0.0, vmin=-bound, vmax=bound)
+            cmap = "RdBu_r"
+        elif constant:
+            pad = max(abs(low) * 0.05, 1e-12)
+            norm = colors.Normalize(vmin=low - pad, vmax=high + pad)
+            cmap = "viridis"
+        else:
+            norm = colors.Normalize(vmin=low, vmax=high)
+            cmap = "viridis"
+        return cls(error_map, item, mesh_x, mesh_y, low, high, constant, norm, cmap)
+
+    @property
+    def x(self) -> np.ndarray:
+        """The horizontal variable's grid values [its unit]."""
+        return self.error_map.x_values
+
+    @property
+    def y(self) -> np.ndarray:
+        """The vertical variable's grid values [its unit]."""
+        return self.error_map.y_values
+
+    def formatter(self) -> Any:
+        """A new value formatter (one per axis: a formatter belongs to the axis it formats)."""
+        from matplotlib import ticker
+
+        if self.constant:
             return ticker.FuncFormatter(lambda value, _: num(value, 4))
         return _distinct_formatter()
 
-    (i_max, k_max), (i_min, k_min) = item.argmax, item.argmin
+    def limit_levels(self) -> list[float]:
+        """The limit's values on the map's scale: ``±limit`` for a signed scalar component."""
+        item = self.item
+        if item.limit is None:
+            return []
+        if self.error_map.signed and not item.vector:
+            return [-item.limit, item.limit]
+        return [item.limit]
+
+    def where(self, i: int, k: int) -> str:
+        """Grid point ``(i, k)`` as ``"(x, y)"``."""
+        return f"({num(float(self.x[k]), 4)}, {num(float(self.y[i]), 4)})"
+
+
+def _map_panel(figure: Figure, axes: Any, cax: Any, error_map: ErrorMap, item: Any,
+               surface: bool) -> None:
+    """Draw one component of ``error_map`` into ``axes`` with its colour bar in ``cax``."""
+    panel = _Panel.of(error_map, item)
     if surface:
-        artist = axes.plot_surface(mesh_x, mesh_y, z, cmap=cmap, norm=norm, linewidth=0,
-                                   antialiased=True, rcount=60, ccount=60)
-        if not constant:
-            axes.scatter([x[k_max]], [y[i_max]], [high], marker="^", s=50, c="red",
-                         edgecolors="white", depthshade=False, zorder=10)
-            axes.scatter([x[k_min]], [y[i_min]], [low], marker="v", s=50, c="blue",
-                         edgecolors="white", depthshade=False, zorder=10)
-        if item.limit is not None and low < item.limit < high and not constant:
-            # Projected onto the floor of the box, where the surface does not hide it.
-            axes.contour(mesh_x, mesh_y, z, levels=[item.limit], colors="black",
-                         linestyles="--", offset=low, zdir="z")
-            axes.set_zlim(low, high)
-        axes.set_xlim(x[0], x[-1])
-        axes.set_ylim(y[0], y[-1])
-        axes.zaxis.set_major_formatter(formatter())
-        axes.zaxis.set_major_locator(ticker.MaxNLocator(4, steps=[1, 2, 5, 10]))
-        axes.tick_params(labelsize=7)
-        axes.set_xlabel(f"{error_map.x} [{error_map.x_unit}]", fontsize=8)
-        axes.set_ylabel(f"{error_map.y} [{error_map.y_unit}]", fontsize=8)
+        artist = _draw_surface(axes, panel)
     else:
-        if constant:
-            artist = axes.pcolormesh(mesh_x, mesh_y, z, cmap=cmap, norm=norm, shading="auto")
-            axes.text(0.5, 0.5, f"constant\n{num(high, 4)} {item.unit}", transform=axes.transAxes,
-                      ha="center", va="center", fontsize=10,
-                      bbox={"boxstyle": "round", "facecolor": "white", "alpha": 0.85})
-        else:
-            levels = ticker.MaxNLocator(nbins=16).tick_values(low, high)
-            artist = axes.contourf(mesh_x, mesh_y, z, levels=levels, cmap=cmap, norm=norm,
-                                   extend="neither")
-        limits = [] if item.limit is None else [item.limit]
-        if error_map.signed and not item.vector and item.limit is not None:
-            limits = [-item.limit, item.limit]
-        inside = [v for v in limits if low < v < high]
-        if inside and not constant:
-            lines = axes.contour(mesh_x, mesh_y, z, levels=sorted(inside), colors="black",
-                                 linestyles="--", linewidths=1.4)
-            axes.clabel(lines, fmt=lambda v: f"limit {num(v, 3)}", fontsize=7)
+        artist = _draw_contours(axes, panel)
+    _draw_colour_bar(figure, cax, artist, panel)
+    title = f"{item.label}\n{_panel_detail(panel)}"
+    if surface:  # a 3-D axes' title sits inside its (large) box: put it at the panel's top
+        box = axes.get_position()
+        figure.text(box.x0 + box.width / 2, box.y1, title, fontsize=8.5, ha="center", va="top")
+    else:
+        axes.set_title(title, fontsize=8.5, loc="center")
+
+
+def _draw_surface(axes: Any, panel: _Panel) -> Any:
+    """The 3-D surface with its extremes marked and the limit on the floor; returns the artist."""
+    from matplotlib import ticker
+
+    error_map, item = panel.error_map, panel.item
+    x, y, z, low, high = panel.x, panel.y, item.values, panel.low, panel.high
+    (i_max, k_max), (i_min, k_min) = item.argmax, item.argmin
+    artist = axes.plot_surface(panel.mesh_x, panel.mesh_y, z, cmap=panel.cmap, norm=panel.norm,
+                               linewidth=0, antialiased=True, rcount=60, ccount=60)
+    if not panel.constant:
+        axes.scatter([x[k_max]], [y[i_max]], [high], marker="^", s=50, c="red",
+                     edgecolors="white", depthshade=False, zorder=10)
+        axes.scatter([x[k_min]], [y[i_min]], [low], marker="v", s=50, c="blue",
+                     edgecolors="white", depthshade=False, zorder=10)
+    if item.limit is not None and low < item.limit < high and not panel.constant:
+        # Projected onto the floor of the box, where the surface does not hide it.
+        axes.contour(panel.mesh_x, panel.mesh_y, z, levels=[item.limit], colors="black",
+                     linestyles="--", offset=low, zdir="z")
+        axes.set_zlim(low, high)
+    axes.set_xlim(x[0], x[-1])
+    axes.set_ylim(y[0], y[-1])
+    axes.zaxis.set_major_formatter(panel.formatter())
+    axes.zaxis.set_major_locator(ticker.MaxNLocator(4, steps=[1, 2, 5, 10]))
+    axes.tick_params(labelsize=7)
+    axes.set_xlabel(f"{error_map.x} [{error_map.x_unit}]", fontsize=8)
+    axes.set_ylabel(f"{error_map.y} [{error_map.y_unit}]", fontsize=8)
+    return artist
+
+
+def _draw_contours(axes: Any, panel: _Panel) -> Any:
+    """Filled contours (a uniform mesh if constant), dashed limits and extremes; the artist."""
+    from matplotlib import ticker
+
+    error_map, item = panel.error_map, panel.item
+    x, y, z, low, high = panel.x, panel.y, item.values, panel.low, panel.high
+    mesh_x, mesh_y = panel.mesh_x, panel.mesh_y
+    if panel.constant:
+        artist = axes.pcolormesh(mesh_x, mesh_y, z, cmap=panel.cmap, norm=panel.norm,
+                                 shading="auto")
+        axes.text(0.5, 0.5, f"constant\n{num(high, 4)} {item.unit}", transform=axes.transAxes,
+                  ha="center", va="center", fontsize=10,
+                  bbox={"boxstyle": "round", "facecolor": "white", "alpha": 0.85})
+    else:
+        levels = ticker.MaxNLocator(nbins=16).tick_values(low, high)
+        artist = axes.contourf(mesh_x, mesh_y, z, levels=levels, cmap=panel.cmap,
+                               norm=panel.norm, extend="neither")
+    inside = [v for v in panel.limit_levels() if low < v < high]
+    if inside and not panel.constant:
+        lines = axes.contour(mesh_x, mesh_y, z, levels=sorted(inside), colors="black",
+                             linestyles="--", linewidths=1.4)
+        axes.clabel(lines, fmt=lambda v: f"limit {num(v, 3)}", fontsize=7)
+    if not panel.constant:
+        (i_max, k_max), (i_min, k_min) = item.argmax, item.argmin
         for k, i, marker, colour in ((k_max, i_max, "^", "red"), (k_min, i_min, "v", "blue")):
-            if constant:
-                break
             axes.plot([x[k]], [y[i]], marker=marker, markersize=9, color=colour,
                       markeredgecolor="white", markeredgewidth=1.2, linestyle="none",
                       clip_on=False, zorder=10)
-        axes.set_xlabel(f"{error_map.x} [{error_map.x_unit}]", fontsize=9)
-        axes.set_ylabel(f"{error_map.y} [{error_map.y_unit}]", fontsize=9)
-        axes.tick_params(labelsize=8)
-        axes.set_xlim(x[0], x[-1])
-        axes.set_ylim(y[0], y[-1])
-    colour_bar = figure.colorbar(artist, cax=cax, format=formatter())
+    axes.set_xlabel(f"{error_map.x} [{error_map.x_unit}]", fontsize=9)
+    axes.set_ylabel(f"{error_map.y} [{error_map.y_unit}]", fontsize=9)
+    axes.tick_params(labelsize=8)
+    axes.set_xlim(x[0], x[-1])
+    axes.set_ylim(y[0], y[-1])
+    return artist
+
+
+def _draw_colour_bar(figure: Figure, cax: Any, artist: Any, panel: _Panel) -> None:
+    """The panel's colour bar in ``cax``, in the component's unit, with the limits dashed."""
+    item = panel.item
+    colour_bar = figure.colorbar(artist, cax=cax, format=panel.formatter())
     colour_bar.set_label(f"{item.label} [{item.unit}]", fontsize=8)
     colour_bar.ax.tick_params(labelsize=7)
-    if constant:
-        colour_bar.set_ticks([high])
-    if item.limit is not None and not constant:
-        for v in ([item.limit] if item.vector or not error_map.signed
-                  else [-item.limit, item.limit]):
-            if low < v < high:
+    if panel.constant:
+        colour_bar.set_ticks([panel.high])
+    if item.limit is not None and not panel.constant:
+        for v in panel.limit_levels():
+            if panel.low < v < panel.high:
                 colour_bar.ax.axhline(v, color="black", linestyle="--", linewidth=1.2)
 
-    def where(i: int, k: int) -> str:
-        return f"({num(float(x[k]), 4)}, {num(float(y[i]), 4)})"
 
-    detail = (f"▲ max {num(high, 4)} at {where(i_max, k_max)}   "
-              f"▼ min {num(low, 4)} at {where(i_min, k_min)}")
-    if constant:
+def _panel_detail(panel: _Panel) -> str:
+    """The title's second part: the extremes (or the constant value) and the limit's state."""
+    item, low, high = panel.item, panel.low, panel.high
+    (i_max, k_max), (i_min, k_min) = item.argmax, item.argmin
+    detail = (f"▲ max {num(high, 4)} at {panel.where(i_max, k_max)}   "
+              f"▼ min {num(low, 4)} at {panel.where(i_min, k_min)}")
+    if panel.constant:
         detail = f"constant over the map: {num(high, 4)} {item.unit}"
     if item.limit is not None:
-        reference = max(abs(low), abs(high)) if error_map.signed else high
+        reference = max(abs(low), abs(high)) if panel.error_map.signed else high
         state = ("exceeded" if reference > item.limit else "not reached")
-        if any(low < v < high for v in ([item.limit] if item.vector or not error_map.signed
-                                        else [-item.limit, item.limit])) and not constant:
+        if any(low < v < high for v in panel.limit_levels()) and not panel.constant:
             state = "dashed line"
         detail += f"\nlimit {num(item.limit, 4)} {item.unit} ({state})"
-    if surface:  # a 3-D axes' title sits inside its (large) box: put it at the panel's top
-        box = axes.get_position()
-        figure.text(box.x0 + box.width / 2, box.y1, f"{item.label}\n{detail}", fontsize=8.5,
-                    ha="center", va="top")
-    else:
-        axes.set_title(f"{item.label}\n{detail}", fontsize=8.5, loc="center")
+    return detail
 
 
 def map_figure(error_map: ErrorMap, *, surface: bool = False, columns: int = 3) -> Figure:
