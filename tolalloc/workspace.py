@@ -180,23 +180,45 @@ def maximise_on_box(
     if d == 0:
         values = tracker.evaluate(np.zeros((1, 0)))
         return BoxMaximum(values[0].copy(), np.zeros((values.shape[1], 0)), tracker.evaluations)
+    points_of, total = _start_pool(candidates, grid, lo, hi)
+    count = min(starts, total)
+    best_index, best_value = _grid_pass(tracker, points_of, total, count, chunk, screen)
+    search = _PatternSearch(points_of(best_index.ravel()), best_value, count, lo, hi, grid, seed)
+    for _ in range(max_iterations):
+        if not search.poll(tracker, xtol):
+            break
+    return search.result(tracker.evaluations)
 
-    # 1. Grid pass: the `count` best distinct grid points (flat indices) per component.
+
+# --- internals ---------------------------------------------------------------------------------
+
+_PointsOf = Callable[[NDArray[np.intp]], NDArray[np.float64]]
+"""``points_of(flat indices (m,)) -> points (m, d)`` of the pool the starts are drawn from."""
+
+
+def _start_pool(candidates: ArrayLike | None, grid: int, lo: NDArray[np.float64],
+                hi: NDArray[np.float64]) -> tuple[_PointsOf, int]:
+    """The points of step 1 of :func:`maximise_on_box` (the candidates, else the grid)."""
+    d = lo.size
     if candidates is not None:
         pool = np.clip(np.asarray(candidates, dtype=np.float64).reshape(-1, d), lo, hi)
-        total = pool.shape[0]
-        if total == 0:
+        if pool.shape[0] == 0:
             raise ValueError("candidates must hold at least one point")
 
-        def points_of(index: NDArray[np.intp]) -> NDArray[np.float64]:
+        def candidate_points(index: NDArray[np.intp]) -> NDArray[np.float64]:
             return pool[index]
-    else:
-        total = grid**d
 
-        def points_of(index: NDArray[np.intp]) -> NDArray[np.float64]:
-            return _grid_chunk(index, grid, lo, hi)
+        return candidate_points, pool.shape[0]
 
-    count = min(starts, total)
+    def grid_chunk(index: NDArray[np.intp]) -> NDArray[np.float64]:
+        return _grid_chunk(index, grid, lo, hi)
+
+    return grid_chunk, grid**d
+
+
+def _grid_pass(tracker: _Tracker, points_of: _PointsOf, total: int, count: int, chunk: int,
+               screen: Objective | None) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
+    """Step 1: the ``count`` best distinct pool points (flat indices) per component."""
     best_index: NDArray[np.intp] | None = None
     best_value: NDArray[np.float64] | None = None
     for first in range(0, total, chunk):
@@ -211,66 +233,93 @@ def maximise_on_box(
     assert best_index is not None and best_value is not None  # total >= 1 grid point
     components = best_value.shape[1]
     if screen is not None and components > 0:
+        # The screen only ranks: the starts' values are the objective's own.
         unique, inverse = np.unique(best_index, return_inverse=True)
         true_values = tracker.evaluate(points_of(unique))
         best_value = true_values[inverse.reshape(best_index.shape), np.arange(components)]
+    return best_index, best_value
 
-    # 2. Pattern search in unit coordinates u in [0, 1]^d, one row per (start, component).
-    unit = (points_of(best_index.ravel()) - lo) / (hi - lo)
-    value = _nan_to_low(best_value.ravel())
-    component = np.tile(np.arange(components), count)
-    start_of = np.repeat(np.arange(count), components)  # the start (rank) of each row
-    step = np.full(unit.shape[0], 1.0 / (grid - 1))
-    coordinate = np.concatenate([np.eye(d), -np.eye(d)])  # (2d, d)
-    heading = np.zeros_like(unit)  # unit direction of each start's last successful move
-    rng = np.random.default_rng(seed)
-    random_count = _RANDOM_DIRECTIONS if d > 1 else 0
-    for _ in range(max_iterations):
-        active = np.flatnonzero(step >= xtol)
-        if active.size == 0:
-            break
+
+class _PatternSearch:
+    """Step 2: the pattern search in unit coordinates ``u in [0, 1]^d``, one row per
+    (start, component), all rows polled in one batched call."""
+
+    def __init__(self, points: NDArray[np.float64], best_value: NDArray[np.float64], count: int,
+                 lo: NDArray[np.float64], hi: NDArray[np.float64], grid: int, seed: int) -> None:
+        d = lo.size
+        self.lo, self.hi, self.count = lo, hi, count
+        self.components = best_value.shape[1]
+        self.unit = (points - lo) / (hi - lo)
+        self.value = _nan_to_low(best_value.ravel())
+        self.component = np.tile(np.arange(self.components), count)
+        self.start_of = np.repeat(np.arange(count), self.components)  # the start of each row
+        self.step = np.full(self.unit.shape[0], 1.0 / (grid - 1))
+        self.coordinate = np.concatenate([np.eye(d), -np.eye(d)])  # (2d, d)
+        self.heading = np.zeros_like(self.unit)  # unit direction of each row's last move
+        self.rng = np.random.default_rng(seed)
+        self.random_count = _RANDOM_DIRECTIONS if d > 1 else 0
+
+    def directions(self, active: NDArray[np.intp]) -> NDArray[np.float64]:
+        """Poll directions ``(A, M, d)`` of the active rows."""
+        d = self.lo.size
         # Drawn per start rank, whichever rows are still active: a component's directions
         # do not depend on how many other components share the call.
-        drawn = rng.standard_normal((count, random_count + 1, d))
-        random = drawn[start_of[active]]
+        drawn = self.rng.standard_normal((self.count, self.random_count + 1, d))
+        random = drawn[self.start_of[active]]
         random /= np.linalg.norm(random, axis=-1, keepdims=True)
-        last = heading[active]
+        last = self.heading[active]
         last = np.where(np.any(last != 0.0, axis=1)[:, None], last, random[:, -1])
         random = random[:, :-1]
-        directions = np.concatenate(
-            [np.broadcast_to(coordinate, (active.size, 2 * d, d)), random, -random, last[:, None]],
+        return np.concatenate(
+            [np.broadcast_to(self.coordinate, (active.size, 2 * d, d)), random, -random,
+             last[:, None]],
             axis=1,
-        )  # (A, M, d)
+        )
+
+    def poll(self, tracker: _Tracker, xtol: float) -> bool:
+        """One iteration over the rows whose step is not below ``xtol``; False if none is."""
+        active = np.flatnonzero(self.step >= xtol)
+        if active.size == 0:
+            return False
+        d, unit, step = self.lo.size, self.unit, self.step
+        directions = self.directions(active)
         trial = np.clip(
             unit[active, None, :] + step[active, None, None] * directions, 0.0, 1.0
         )  # (A, M, d)
-        trial_values = tracker.evaluate(_from_unit(trial.reshape(-1, d), lo, hi))
-        trial_values = trial_values.reshape(active.size, -1, components)
+        trial_values = tracker.evaluate(_from_unit(trial.reshape(-1, d), self.lo, self.hi))
+        trial_values = trial_values.reshape(active.size, -1, self.components)
         own = _nan_to_low(
-            np.take_along_axis(trial_values, component[active, None, None], axis=2)[..., 0]
+            np.take_along_axis(trial_values, self.component[active, None, None], axis=2)[..., 0]
         )  # (A, M): the values of each start's own component
+        self.move(active, trial, own)
+        return True
+
+    def move(self, active: NDArray[np.intp], trial: NDArray[np.float64],
+             own: NDArray[np.float64]) -> None:
+        """Move each active row to its best trial if it improves (doubling the step), else
+        halve the step."""
+        unit, value, step = self.unit, self.value, self.step
         pick = np.argmax(own, axis=1)
         candidate = own[np.arange(active.size), pick]
         improved = candidate > value[active]
         moved = active[improved]
         displacement = trial[improved, pick[improved]] - unit[moved]
         distance = np.linalg.norm(displacement, axis=1, keepdims=True)
-        heading[moved] = displacement / np.where(distance > 0.0, distance, 1.0)
+        self.heading[moved] = displacement / np.where(distance > 0.0, distance, 1.0)
         unit[moved] = trial[improved, pick[improved]]
         value[moved] = candidate[improved]
         step[active] = np.where(
             improved, np.minimum(2.0 * step[active], _MAX_STEP), 0.5 * step[active]
         )
 
-    # 3. Per component, the best of its own starts (the first start on a tie).
-    own_value = value.reshape(count, components)
-    best_start = np.argmax(own_value, axis=0)
-    rows = best_start * components + np.arange(components)
-    return BoxMaximum(own_value[best_start, np.arange(components)],
-                      _from_unit(unit[rows], lo, hi), tracker.evaluations)
-
-
-# --- internals ---------------------------------------------------------------------------------
+    def result(self, evaluations: int) -> BoxMaximum:
+        """Step 3: per component, the best of its own starts (the first start on a tie)."""
+        components = self.components
+        own_value = self.value.reshape(self.count, components)
+        best_start = np.argmax(own_value, axis=0)
+        rows = best_start * components + np.arange(components)
+        return BoxMaximum(own_value[best_start, np.arange(components)],
+                          _from_unit(self.unit[rows], self.lo, self.hi), evaluations)
 
 
 class _Tracker:
