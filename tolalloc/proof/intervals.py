@@ -58,6 +58,7 @@ stacked arrays, which removes most of numpy's fixed cost per call (see ``_Schedu
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -960,103 +961,25 @@ class _Schedule:
     """
 
     def __init__(self, program: Sequence[tuple[int, Any, int, int, int, Any]]) -> None:
-        # Values (ids 0, 1, ...): inputs, constants (folded ones too) and operation results.
-        register: dict[int, int] = {}  # work register -> value id
-        count = 0
-        constants: dict[int, Pair] = {}
-        inputs: dict[int, int] = {}  # value id -> input entry
-        level: list[int] = []
-        operations: list[tuple[int, Any, tuple[int, ...], Any]] = []  # (value, rule, args, jump)
-        outputs: list[tuple[int, int]] = []  # (value, output entry)
-        with np.errstate(all="ignore"):
-            for kind, fun, a, b, o, jump in program:
-                if kind == _OUTPUT:
-                    outputs.append((register[a], b))
-                    continue
-                value = count
-                count += 1
-                if kind == _INPUT:
-                    inputs[value] = a
-                    level.append(0)
-                elif kind == _CONST:
-                    constants[value] = fun
-                    level.append(0)
-                else:
-                    args: tuple[int, ...] = ((register[a],) if kind == _UNARY
-                                             else (register[a], register[b]))
-                    if all(x in constants for x in args) and jump is None:
-                        # Folded: the rule on the scalar enclosures, as the one-by-one
-                        # evaluation would compute it every time.
-                        pair = fun(*[e for x in args for e in constants[x]])
-                        constants[value] = (np.float64(pair[0]), np.float64(pair[1]))
-                        level.append(0)
-                    else:
-                        level.append(1 + max(level[x] for x in args))
-                        operations.append((value, fun, args, jump))
-                register[o] = value
-        # Steps in level order: grouped rules, one step per (level, rule); the others alone.
-        steps: dict[tuple[int, Any], list[tuple[int, tuple[int, ...]]]] = {}
-        singles: list[tuple[int, int, Any, tuple[int, ...], Any]] = []
-        for value, fun, args, jump in operations:
-            if jump is None and fun in _GROUPED:
-                steps.setdefault((level[value], fun), []).append((value, args))
-            else:
-                singles.append((level[value], value, fun, args, jump))
-        order: list[tuple[int, int, Any, Any, Any]] = (
-            [(lv, 0, fun, members, None) for (lv, fun), members in steps.items()]
-            + [(lv, 1, fun, [(value, args)], jump) for lv, value, fun, args, jump in singles])
-        order.sort(key=lambda step: (step[0], step[1]))
+        values = _Values.of(program)
+        constants = values.constants
+        order = _step_order(values)
         # Registers: inputs first, then the constants that grouped steps read, then results
         # (a register is reused after the last step that reads its value).
         grouped_constants = sorted({x for _, kind, _, members, _ in order if kind == 0
                                     for _, args in members for x in args if x in constants})
-        last_use: dict[int, int] = {}
-        for index, (_, _, _, members, _) in enumerate(order):
-            for _, args in members:
-                for x in args:
-                    last_use[x] = index
-        for value, _ in outputs:
-            last_use[value] = len(order)
         slot: dict[int, int] = {}
-        for value in inputs:
+        for value in values.inputs:
             slot[value] = len(slot)
         for value in grouped_constants:
             slot[value] = len(slot)
-        free: list[int] = []
-        size = len(slot)  # inputs and grouped constants keep their registers
-        dying: dict[int, list[int]] = {}
-        for value, index in last_use.items():
-            if value not in inputs and value not in constants:
-                dying.setdefault(index, []).append(value)
-        self.steps: list[tuple[Any, Any, Any, Any, bool]] = []
-        for index, (_, kind, fun, members, jump) in enumerate(order):
-            outs = []
-            for value, _ in members:
-                if free:
-                    slot[value] = free.pop()
-                else:
-                    slot[value] = size
-                    size += 1
-                outs.append(slot[value])
-            if kind == 0:
-                arity = len(members[0][1])
-                arg_slots = tuple(np.array([slot[args[i]] for _, args in members], dtype=np.intp)
-                                  for i in range(arity))
-                self.steps.append((fun, arg_slots, np.array(outs, dtype=np.intp), None, True))
-            else:
-                (_, args), = members
-                # Scalar constants stay scalars for the rules that treat them specially.
-                refs = tuple(("c", constants[x]) if x in constants else ("r", slot[x])
-                             for x in args)
-                self.steps.append((fun, refs, outs[0], jump, False))
-            for value in dying.get(index, ()):
-                free.append(slot[value])
-        self.size = size
-        self.inputs = [(slot[value], j) for value, j in inputs.items()]
+        self.steps, self.size = _register_steps(order, constants, slot,
+                                                _dying_after(values, order))
+        self.inputs = [(slot[value], j) for value, j in values.inputs.items()]
         self.constant_rows = [(slot[value], constants[value]) for value in grouped_constants]
         self.outputs: list[tuple[tuple[str, Any], int]] = [
             (("c", constants[value]) if value in constants else ("r", slot[value]), b)
-            for value, b in outputs]
+            for value, b in values.outputs]
 
     def run(self, lo_in: NDArray, hi_in: NDArray, out_lo: NDArray, out_hi: NDArray,
             jumps: NDArray | None) -> None:
@@ -1093,6 +1016,123 @@ class _Schedule:
             else:
                 out_lo[:, b] = lo[ref]
                 out_hi[:, b] = hi[ref]
+
+
+@dataclass(frozen=True)
+class _Values:
+    """A program's values (ids 0, 1, ...): inputs, constants (folded ones too) and operation
+    results, each operation with its level (one more than its arguments'; others 0)."""
+
+    inputs: dict[int, int]  # value id -> input entry
+    constants: dict[int, Pair]
+    level: list[int]
+    operations: list[tuple[int, Any, tuple[int, ...], Any]]  # (value, rule, args, jump)
+    outputs: list[tuple[int, int]]  # (value, output entry)
+
+    @classmethod
+    def of(cls, program: Sequence[tuple[int, Any, int, int, int, Any]]) -> _Values:
+        """Number the values of ``program``, folding the operations on constants only."""
+        register: dict[int, int] = {}  # work register -> value id
+        count = 0
+        constants: dict[int, Pair] = {}
+        inputs: dict[int, int] = {}
+        level: list[int] = []
+        operations: list[tuple[int, Any, tuple[int, ...], Any]] = []
+        outputs: list[tuple[int, int]] = []
+        with np.errstate(all="ignore"):
+            for kind, fun, a, b, o, jump in program:
+                if kind == _OUTPUT:
+                    outputs.append((register[a], b))
+                    continue
+                value = count
+                count += 1
+                if kind == _INPUT:
+                    inputs[value] = a
+                    level.append(0)
+                elif kind == _CONST:
+                    constants[value] = fun
+                    level.append(0)
+                else:
+                    args: tuple[int, ...] = ((register[a],) if kind == _UNARY
+                                             else (register[a], register[b]))
+                    if all(x in constants for x in args) and jump is None:
+                        # Folded: the rule on the scalar enclosures, as the one-by-one
+                        # evaluation would compute it every time.
+                        pair = fun(*[e for x in args for e in constants[x]])
+                        constants[value] = (np.float64(pair[0]), np.float64(pair[1]))
+                        level.append(0)
+                    else:
+                        level.append(1 + max(level[x] for x in args))
+                        operations.append((value, fun, args, jump))
+                register[o] = value
+        return cls(inputs, constants, level, operations, outputs)
+
+
+def _step_order(values: _Values) -> list[tuple[int, int, Any, Any, Any]]:
+    """Steps ``(level, 0 grouped / 1 alone, rule, [(value, args)], jump)`` in level order:
+    grouped rules one step per (level, rule), the others alone."""
+    steps: dict[tuple[int, Any], list[tuple[int, tuple[int, ...]]]] = {}
+    singles: list[tuple[int, int, Any, tuple[int, ...], Any]] = []
+    for value, fun, args, jump in values.operations:
+        if jump is None and fun in _GROUPED:
+            steps.setdefault((values.level[value], fun), []).append((value, args))
+        else:
+            singles.append((values.level[value], value, fun, args, jump))
+    order: list[tuple[int, int, Any, Any, Any]] = (
+        [(lv, 0, fun, members, None) for (lv, fun), members in steps.items()]
+        + [(lv, 1, fun, [(value, args)], jump) for lv, value, fun, args, jump in singles])
+    order.sort(key=lambda step: (step[0], step[1]))
+    return order
+
+
+def _dying_after(values: _Values,
+                 order: list[tuple[int, int, Any, Any, Any]]) -> dict[int, list[int]]:
+    """Step index -> the results last read by that step (outputs are read after the last)."""
+    last_use: dict[int, int] = {}
+    for index, (_, _, _, members, _) in enumerate(order):
+        for _, args in members:
+            for x in args:
+                last_use[x] = index
+    for value, _ in values.outputs:
+        last_use[value] = len(order)
+    dying: dict[int, list[int]] = {}
+    for value, index in last_use.items():
+        if value not in values.inputs and value not in values.constants:
+            dying.setdefault(index, []).append(value)
+    return dying
+
+
+def _register_steps(order: list[tuple[int, int, Any, Any, Any]], constants: dict[int, Pair],
+                    slot: dict[int, int], dying: dict[int, list[int]],
+                    ) -> tuple[list[tuple[Any, Any, Any, Any, bool]], int]:
+    """The steps of :attr:`_Schedule.steps` and the number of registers; gives every result a
+    register in ``slot`` (which holds the inputs' and grouped constants' already)."""
+    free: list[int] = []
+    size = len(slot)  # inputs and grouped constants keep their registers
+    steps: list[tuple[Any, Any, Any, Any, bool]] = []
+    for index, (_, kind, fun, members, jump) in enumerate(order):
+        outs = []
+        for value, _ in members:
+            if free:
+                slot[value] = free.pop()
+            else:
+                slot[value] = size
+                size += 1
+            outs.append(slot[value])
+        if kind == 0:
+            arity = len(members[0][1])
+            arg_slots = tuple(np.array([slot[args[i]] for _, args in members], dtype=np.intp)
+                              for i in range(arity))
+            steps.append((fun, arg_slots, np.array(outs, dtype=np.intp), None, True))
+        else:
+            (_, args), = members
+            # Scalar constants stay scalars for the rules that treat them specially.
+            refs = tuple(("c", constants[x]) if x in constants else ("r", slot[x])
+                         for x in args)
+            steps.append((fun, refs, outs[0], jump, False))
+        for value in dying.get(index, ()):
+            free.append(slot[value])
+    return steps, size
 
 
 def restrict_inputs(
