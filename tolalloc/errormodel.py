@@ -83,6 +83,39 @@ def kinematics_key(problem: Problem) -> tuple[Any, ...]:
     return (chains, parameters, outputs, problem.units)
 
 
+class _SymbolicChains:
+    """The chains as CasADi SX expressions of the parameter vector ``x`` (each chain's end
+    transform built once, so that every output shares its subexpressions)."""
+
+    def __init__(self, ca: Any, problem: Problem, x: Any) -> None:
+        self.ca = ca
+        self.problem = problem
+        self.symbols = {name: x[i] for i, name in enumerate(problem.parameter_names)}
+        self.cache: dict[str, Any] = {}
+
+    def argument(self, transform: Transform) -> Any:
+        """The transform's argument: its constant plus its parameters' terms [mm or rad]."""
+        value: Any = transform.argument.constant(transform.quantity, self.problem.units)
+        for name, coefficient in transform.argument.coefficients:
+            value = value + coefficient * self.symbols[name]
+        return value
+
+    def elementary_of(self, transform: Transform) -> Any:
+        """The transform's 4 x 4 homogeneous matrix (SX)."""
+        ca = self.ca
+        elementary = elementary_matrix(transform.kind, self.argument(transform), ca)
+        return ca.vertcat(*[ca.horzcat(*r) for r in elementary])
+
+    def transform_of(self, chain: str) -> Any:
+        """The chain's end transform (SX, 4 x 4), the product of its elementary matrices."""
+        if chain not in self.cache:
+            matrix = self.ca.SX.eye(4)
+            for transform in self.problem.chains[chain]:
+                matrix = self.ca.mtimes(matrix, self.elementary_of(transform))
+            self.cache[chain] = matrix
+        return self.cache[chain]
+
+
 class ErrorModel:
     """Exact sensitivities of every output row to every toleranced parameter.
 
@@ -115,59 +148,17 @@ class ErrorModel:
             c: problem.chains[c] for o in problem.outputs for c in o.chains}
         n = len(self.parameter_names)
         x = ca.SX.sym("x", n)
-        symbols = {name: x[i] for i, name in enumerate(self.parameter_names)}
+        symbolic = _SymbolicChains(ca, problem, x)
         self._x = x
         toleranced = ca.vertcat(*[x[i] for i in self.toleranced]) if self.toleranced else None
-
-        def argument(transform: Transform) -> Any:
-            value: Any = transform.argument.constant(transform.quantity, problem.units)
-            for name, coefficient in transform.argument.coefficients:
-                value = value + coefficient * symbols[name]
-            return value
-
-        cache: dict[str, Any] = {}
-
-        def elementary_of(transform: Transform) -> Any:
-            elementary = elementary_matrix(transform.kind, argument(transform), ca)
-            return ca.vertcat(*[ca.horzcat(*r) for r in elementary])
-
-        def transform_of(chain: str) -> Any:
-            if chain not in cache:
-                matrix = ca.SX.eye(4)
-                for transform in problem.chains[chain]:
-                    matrix = ca.mtimes(matrix, elementary_of(transform))
-                cache[chain] = matrix
-            return cache[chain]
-
         #: The loop closures of a closed-loop mechanism (None for serial chains).
         self.closure: Closure | None = None
         differentiated, names_differentiated = toleranced, self.toleranced_names
         if problem.loops:
-            differentiated, names_differentiated = self._with_loops(problem, x, toleranced,
-                                                                    transform_of)
-        rows: list[Row] = []
-        components: list[Component] = []
-        blocks: list[Any] = []
-        for output in problem.outputs:
-            start = len(rows)
-            names = ROW_NAMES[output.kind]
-            rows.extend(Row(output.name, r, component_quantity(output.kind, r)) for r in names)
-            if differentiated is not None:
-                if output.kind in ("twist", "frame"):
-                    blocks.append(self._differential_transform(
-                        ca, problem.chains[output.chains[0]], argument, elementary_of,
-                        output.kind, names_differentiated))
-                else:
-                    blocks.append(self._output_rows(ca, output.kind, output.chains,
-                                                    transform_of, differentiated))
-            for component in output.components:
-                if (output.kind, component) in VECTOR_COMPONENTS:
-                    index: tuple[int, ...] = (start, start + 1, start + 2)
-                else:
-                    index = (start + names.index(component),)
-                components.append(
-                    Component(output.name, component, index, rows[index[0]].quantity)
-                )
+            differentiated, names_differentiated = self._with_loops(
+                problem, x, toleranced, symbolic.transform_of)
+        rows, components, blocks = self._rows_and_blocks(ca, problem, symbolic, differentiated,
+                                                         names_differentiated)
         self.rows: tuple[Row, ...] = tuple(rows)
         self.components: tuple[Component, ...] = tuple(components)
         jacobian = ca.vertcat(*blocks) if blocks else ca.SX(len(rows), 0)
@@ -177,14 +168,45 @@ class ErrorModel:
         self._jacobian_sx = jacobian
         #: CasADi SX function x (n,) -> vec(J) (rows * toleranced, column-major).
         self.jacobian_function = ca.Function("jacobian", [x], [ca.densify(ca.vec(jacobian))])
-        ends = [ca.vec(transform_of(c)) for c in sorted({c for o in problem.outputs
-                                                          for c in o.chains})]
+        ends = [ca.vec(symbolic.transform_of(c)) for c in sorted({c for o in problem.outputs
+                                                                   for c in o.chains})]
         self.chain_names: tuple[str, ...] = tuple(sorted({c for o in problem.outputs
                                                           for c in o.chains}))
         #: CasADi SX function x (n,) -> stacked vec(T) of every output chain's end (16 each).
         self.kinematics_function = ca.Function("kinematics", [x], [ca.densify(ca.vertcat(*ends))])
         self._functions["jacobian"] = MappedFunction(self.jacobian_function, "jacobian")
         self._functions["kinematics"] = MappedFunction(self.kinematics_function, "kinematics")
+
+    def _rows_and_blocks(self, ca: Any, problem: Problem, symbolic: _SymbolicChains,
+                         differentiated: Any, names: Sequence[str],
+                         ) -> tuple[list[Row], list[Component], list[Any]]:
+        """Every output's error rows, its components and its Jacobian block (none if nothing
+        is differentiated), in the order of the outputs."""
+        rows: list[Row] = []
+        components: list[Component] = []
+        blocks: list[Any] = []
+        for output in problem.outputs:
+            start = len(rows)
+            row_names = ROW_NAMES[output.kind]
+            rows.extend(Row(output.name, r, component_quantity(output.kind, r))
+                        for r in row_names)
+            if differentiated is not None:
+                if output.kind in ("twist", "frame"):
+                    blocks.append(self._differential_transform(
+                        ca, problem.chains[output.chains[0]], symbolic.argument,
+                        symbolic.elementary_of, output.kind, names))
+                else:
+                    blocks.append(self._output_rows(ca, output.kind, output.chains,
+                                                    symbolic.transform_of, differentiated))
+            for component in output.components:
+                if (output.kind, component) in VECTOR_COMPONENTS:
+                    index: tuple[int, ...] = (start, start + 1, start + 2)
+                else:
+                    index = (start + row_names.index(component),)
+                components.append(
+                    Component(output.name, component, index, rows[index[0]].quantity)
+                )
+        return rows, components, blocks
 
     def _with_loops(self, problem: Problem, x: Any, toleranced: Any,
                     transform_of: Any) -> tuple[Any, tuple[str, ...]]:
