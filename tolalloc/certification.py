@@ -604,16 +604,22 @@ def _reach(model: ErrorModel, box: WorkspaceBox, tolerances: NDArray, targets: l
     stages = rotation_stages(model, box, tolerances, targets[0].component.output)
     rooms = {t: relative_tolerance * _reference(incumbent[t][0], limits.get(t)) for t in reads}
     aimed = {t: _room_below_limit(incumbent[t][0], limits.get(t), rooms[t]) for t in reads}
-    # The coordinates' propagation bounds the norm too: one propagation serves every target.
     loose: dict[Target, _Found] = {}
-    found = _reach_group(stages, reads, incumbent, limits, aimed,
-                         any(how != "norm" for how in reads.values()), loose)
-    # Proving the limit may need more polygon pieces than the points allow: then the stopping
-    # rule's room.
-    rest = {t: how for t, how in reads.items() if t not in found and aimed[t] < rooms[t]}
-    if rest:
-        found |= _reach_group(stages, rest, incumbent, limits, rooms,
-                              any(how != "norm" for how in rest.values()), loose)
+    found: dict[Target, _Found] = {}
+    for coordinates in (any(how != "norm" for how in reads.values()), False):
+        # The coordinates' propagation bounds the norm too; where it needs more points than
+        # allowed, the norm alone (in the order with fewer polygon stages) may not.
+        group = {t: how for t, how in reads.items() if t not in found and t not in loose
+                 and (coordinates or how == "norm")}
+        if group:
+            found |= _reach_group(stages, group, incumbent, limits, aimed, coordinates, loose)
+        # Proving the limit may need more polygon pieces than the points allow: then the
+        # stopping rule's room.
+        rest = {t: how for t, how in group.items() if t not in found and aimed[t] < rooms[t]}
+        if rest:
+            found |= _reach_group(stages, rest, incumbent, limits, rooms, coordinates, loose)
+        if not coordinates:
+            break
     return found, {t: candidate for t, candidate in loose.items() if t not in found}
 
 
