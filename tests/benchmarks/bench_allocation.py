@@ -62,7 +62,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from clock import Clock
+from clock import Clock, problem_path
 
 from tolalloc.allocation import RequirementOracle, allocate
 from tolalloc.certification import forget_proofs
@@ -120,14 +120,6 @@ def targets_of(problem: Problem, model: ErrorModel) -> list[Target]:
     """The target of every requirement, in the problem's order."""
     return [Target(model.component(r.output, r.component), r.method)
             for r in problem.requirements]
-
-
-def problem_path(name: str) -> Path:
-    """A problem given by path, or by its name under problems/ (``.toml`` optional)."""
-    given = Path(name)
-    if given.suffix == ".toml" and (given.exists() or given.is_absolute()):
-        return given
-    return ROOT / "problems" / (given.name if given.suffix == ".toml" else f"{name}.toml")
 
 
 # ----------------------------------------------------------------------------- (a) exchange

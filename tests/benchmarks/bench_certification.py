@@ -49,7 +49,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from clock import Clock
+from clock import Clock, problem_path
 from numpy.typing import NDArray
 
 from tolalloc.analysis import ComponentResult, analyze, baseline_tolerances, prove
@@ -63,14 +63,6 @@ PROBLEMS = ("femoral_neck", "six_joint_arm", "panda_arm", "panda_arm_full")
 FLAGSHIP_TARGET = 0.5  # [s]
 SEVEN_AXIS_TARGET = 60.0  # [s]
 WITHIN = 0.01  # the sampled search stops within 1 % of the proof's best value
-
-
-def problem_path(name: str) -> Path:
-    """A problem given by path, or by its name under problems/ (``.toml`` optional)."""
-    given = Path(name)
-    if given.suffix == ".toml" and (given.exists() or given.is_absolute()):
-        return given
-    return ROOT / "problems" / (given.name if given.suffix == ".toml" else f"{name}.toml")
 
 
 # ----------------------------------------------------------------------------- sampled search
