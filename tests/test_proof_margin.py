@@ -147,3 +147,62 @@ def test_the_command_line_takes_the_margin(tmp_path):
     assert document["proof_margin"] == 0.004 and document["certified"]
     assert all(line["allocated_limit"] == pytest.approx(0.996 * line["limit"], rel=1e-12)
                for line in document["requirements"])
+
+
+TWO_LINK_RSS = """
+[problem]
+name = "planar 2R, an rss requirement"
+
+[units]
+length = "mm"
+angle = "deg"
+
+[parameters]
+q1 = { value = 0,  range = [-90, 90] }
+q2 = { value = 45, range = [0, 120] }
+l1 = { value = 300, tolerance = "length" }
+l2 = { value = 200, tolerance = "length" }
+o1 = { value = 0, tolerance = "zero" }
+o2 = { value = 0, tolerance = "zero" }
+
+[tolerances.length]
+kind = "continuous"
+min = 0.002
+max = 0.2
+baseline = 0.02
+cost = { model = "reciprocal", a = 1, b = 0.05 }
+
+[tolerances.zero]
+kind = "continuous"
+min = "1 arcsec"
+max = "0.1 deg"
+baseline = "0.005 deg"
+cost = { model = "reciprocal", a = 1, b = 0.01 }
+
+[chains]
+tip = "rz(q1 + o1) tx(l1) rz(q2 + o2) tx(l2)"
+
+[outputs]
+tip = { point = "tip" }
+
+[[requirements]]
+output = "tip"
+component = "x"
+limit = 0.04
+method = "rss"
+"""
+
+
+def test_a_margin_too_small_for_the_proof_says_so_and_a_larger_one_certifies():
+    # An rss bound converges more slowly than a worst case's: 0.2 % below the limit leaves its
+    # proof too little room within the box budget (found by trying; a review's finding), so the
+    # answer says what was tried and what may help, and 1 % certifies it.
+    problem = loads_problem(TWO_LINK_RSS)
+    small = allocate(problem)
+    assert not small.certified
+    assert any("a larger --proof-margin" in note for note in small.notes)
+    assert all(o.allocated_limit == o.requirement.limit for o in small.requirements)
+    large = allocate(problem, proof_margin=0.01)
+    assert large.certified
+    outcome = large.requirements[0]
+    assert outcome.allocated_limit == pytest.approx(0.99 * outcome.requirement.limit, rel=1e-12)

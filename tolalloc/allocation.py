@@ -447,9 +447,17 @@ def _proven(problem: Problem, oracle: RequirementOracle, mode: Mode, found: _All
                        "bound"]
     start = time.perf_counter()
     found = _certify(problem, oracle, mode, found, max_rounds)
+    tried = [i for i, line in enumerate(found.lines) if needs_room(line, margin)]
     found = _with_margin(problem, oracle, mode, found, margin, max_rounds)
     seconds["certification"] = time.perf_counter() - start
-    return found, uncertified_notes(problem, found.lines)
+    notes = uncertified_notes(problem, found.lines)
+    if tried and not found.lines[tried[0]].certified:
+        # The margin was tried and gave the proof too little room: say so, and what to try.
+        notes.append(f"allocated again {100 * margin:.3g} % below the limits of "
+                     + ", ".join(found.lines[i].component.label for i in tried)
+                     + ", their proofs still lacked room: a larger --proof-margin (at most "
+                     f"{MAX_PROOF_MARGIN}) may certify them")
+    return found, notes
 
 
 def _with_margin(problem: Problem, oracle: RequirementOracle, mode: Mode, found: _Allocated,

@@ -123,6 +123,8 @@ XlsxOption = Annotated[Optional[Path], typer.Option(  # noqa: UP045
     "--xlsx", help="Also write the tables to this Excel workbook (pip install "
     '"tolalloc[xlsx]").', show_default=False, metavar="PATH")]
 QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="Show no progress on stderr.")]
+PROOF_SKIPPED = ("[yellow]Not certified[/]: the proof was skipped (--no-certify), so no bound "
+                 "was computed; the worst cases above are the search's.")
 CertifyOption = Annotated[bool, typer.Option(
     "--certify/--no-certify", help="Prove every requirement's bound over the continuous "
     "workspace (default). --no-certify is faster and reports certified: false.")]
@@ -561,7 +563,8 @@ def analyze(file: FileArgument = None, certify: CertifyOption = True,
         with _progress("analyze", quiet):
             result = compute(problem, certify=certify)
         _write_xlsx(xlsx, "analyze", result.to_dict(), problem)
-        return _emit(json_output, result.to_dict(), lambda: _render_analysis(problem, result))
+        return _emit(json_output, result.to_dict(),
+                     lambda: _render_analysis(problem, result, certify=certify))
 
     _run(body)
 
@@ -580,7 +583,8 @@ def _verdict(line: dict[str, Any]) -> str:
     return "[red]NO[/]"
 
 
-def _render_analysis(problem: Problem, result: AnalysisResult, title: str = "") -> None:
+def _render_analysis(problem: Problem, result: AnalysisResult, title: str = "",
+                     certify: bool = True) -> None:
     console = _console()
     document = result.to_dict()
     tolerances = ", ".join(
@@ -607,6 +611,8 @@ def _render_analysis(problem: Problem, result: AnalysisResult, title: str = "") 
     _print(console, table, poses)
     if any(r.requirement is not None for r in result.results):
         console.print(f"Baseline: {_baseline_verdict(document)}.")
+    if not certify:
+        console.print(PROOF_SKIPPED)
     if result.conditioning is not None:
         _render_conditioning(problem, result.conditioning)
 
@@ -623,7 +629,7 @@ def _baseline_verdict(document: dict[str, Any]) -> str:
     if document["certified"]:
         return "every requirement is met (proven over the whole workspace)"
     unproven = [f"{r['output']}.{r['component']}" for r in lines if not r["ok"]]
-    if not unproven:  # no line has a bound (closed loops are searched, not proven)
+    if not unproven:  # no line has a bound (closed loops; --no-certify)
         return "every worst case found meets its limit (no bound proves it)"
     return ("every worst case found meets its limit, but the proof does not show it for "
             + ", ".join(unproven) + " (its bound exceeds the limit)")
@@ -651,9 +657,10 @@ def allocate(
     ] = "exact",
     certify: CertifyOption = True,
     proof_margin: Annotated[float, typer.Option(
-        "--proof-margin", help="Share below a requirement's limit (0 to 0.05) that the "
-        "allocation holds it to where the proof needs room to certify a limit the worst "
-        "case meets almost exactly; reported as allocated_limit.", metavar="SHARE")] = 0.002,
+        "--proof-margin", help="When a proof cannot certify a limit that the worst case "
+        "meets almost exactly (a continuous class), allocate again this share (0 to 0.05) "
+        "below that limit; reported as allocated_limit. 0: never. No effect with "
+        "--no-certify.", metavar="SHARE")] = 0.002,
     json_output: JsonOption = False,
     xlsx: XlsxOption = None,
     quiet: QuietOption = False,
@@ -773,8 +780,7 @@ def _render_certification(console: Console, document: dict[str, Any], certify: b
         console.print("[green]Certified[/]: every requirement's proven bound over the whole "
                       "continuous workspace is within its limit.")
     elif not certify:
-        console.print("[yellow]Not certified[/]: the proof was skipped (--no-certify), so no "
-                      "bound was computed; the worst cases above are the search's.")
+        console.print(PROOF_SKIPPED)
     else:
         notes = document.get("notes") or ["no proven bound is within its limit"]
         console.print("[yellow]Not certified[/]: " + escape("; ".join(notes)) + ".")
