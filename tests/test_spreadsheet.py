@@ -127,7 +127,8 @@ def check_allocation(book: dict[str, list[dict[str, Any]]], document: dict[str, 
                             ("baseline cost", "baseline_cost")):
             assert same(row[header], entry[key]), (row["parameter"], header)
     check_lines(book[f"{prefix}Requirements"], document["requirements"], {
-        "limit": lambda r: r["limit"], "worst case": lambda r: r["worst_case"],
+        "limit": lambda r: r["limit"], "allocated limit": lambda r: r["allocated_limit"],
+        "worst case": lambda r: r["worst_case"],
         "bound": lambda r: r["bound"], "marginal cost": lambda r: r["marginal_cost"],
         "binding": lambda r: r["binding"]})
     check_poses(book[f"{prefix}Poses"], document["requirements"])

@@ -192,12 +192,13 @@ def allocation_sheets(problem: Problem, document: Mapping[str, Any]) -> list[She
     units = [_unit(problem, r["output"], r["component"]) for r in lines]
     u = _shared(units)
     requirements = Sheet("Requirements", ["output", "component", "method", "unit",
-                                          f"limit {u}", f"worst case {u}", f"bound {u}",
+                                          f"limit {u}", f"allocated limit {u}",
+                                          f"worst case {u}", f"bound {u}",
                                           "marginal cost [cost per unit]", "binding"])
     for line, unit in zip(lines, units, strict=True):
         requirements.rows.append([line["output"], line["component"], line["method"], unit,
-                                  line["limit"], line["worst_case"], line["bound"],
-                                  line["marginal_cost"], line["binding"]])
+                                  line["limit"], line.get("allocated_limit"), line["worst_case"],
+                                  line["bound"], line["marginal_cost"], line["binding"]])
     return [allocation, requirements, _poses(problem, lines), *_closure(document)]
 
 
