@@ -206,3 +206,12 @@ def test_a_margin_too_small_for_the_proof_says_so_and_a_larger_one_certifies():
     assert large.certified
     outcome = large.requirements[0]
     assert outcome.allocated_limit == pytest.approx(0.99 * outcome.requirement.limit, rel=1e-12)
+
+
+def test_the_report_names_each_requirement_held_below_its_limit(planar_arm, with_margin):
+    from tolalloc.report import Paragraph, _allocation_blocks
+
+    texts = [b.text for b in _allocation_blocks(planar_arm, with_margin.to_dict())
+             if isinstance(b, Paragraph)]
+    margins = [t for t in texts if t.startswith("Proof margin:")]
+    assert len(margins) == 2 and all("0.2 % below its limit" in t for t in margins)

@@ -599,8 +599,18 @@ def _allocation_blocks(problem: Problem, doc: dict[str, Any]) -> list[Block]:
                 "marginal cost", "at"], requirements,
                ["limit", "worst case", "bound", "marginal cost"]),
     ]
+    blocks += [Paragraph(_margin_text(r)) for r in doc["requirements"]
+               if r.get("allocated_limit") is not None and r["allocated_limit"] < r["limit"]]
     blocks += [Paragraph(f"Note: {note}.") for note in doc.get("notes", [])]
     return blocks
+
+
+def _margin_text(line: dict[str, Any]) -> str:
+    """A requirement held below its limit by the proof margin, for a reader."""
+    share = 100 * (1 - line["allocated_limit"] / line["limit"])
+    return (f"Proof margin: {line['output']}.{line['component']} was allocated against "
+            f"{num(line['allocated_limit'])}, {share:.3g} % below its limit, so that its proof "
+            "has room.")
 
 
 def _maps_section(results: _Results, figures: dict[str, bytes],
