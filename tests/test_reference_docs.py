@@ -301,15 +301,31 @@ def test_the_python_api_exists() -> None:
     assert not missing, missing
 
 
-def test_no_development_paths() -> None:
-    """The repository stands alone: no reference to a development machine or its notes."""
-    own = Path(__file__).resolve()
+#: An absolute path of a development machine.
+MACHINE_PATH = re.compile(r"(?<![\w.])/(?:work|home|Users|root)/")
+#: A relative path that may climb out of the directory it is written in.
+CLIMBING_PATH = re.compile(r"(?:\.\./)+[\w.-]+")
+#: A Markdown file named anywhere (it must be one of the repository's).
+MARKDOWN_NAME = re.compile(r"\b[\w-]+\.md\b")
+#: A numbered section cited by the word before it (only the paper's are allowed).
+SECTION_CITATION = re.compile(r"(\S+)\s*\N{SECTION SIGN}")
+
+
+def test_nothing_points_outside_the_repository() -> None:
+    """The repository stands alone: no path of a development machine or above the repository,
+    no Markdown file it does not hold, and no numbered section of a document other than the
+    paper (the development notes users do not have). This file is checked too."""
+    markdown = {p.name for p in ROOT.rglob("*.md") if ".venv" not in p.parts}
     for path in [REFERENCE, ROOT / "README.md", *ROOT.glob("tolalloc/**/*.py"),
-                 *(p for p in ROOT.glob("tests/*.py") if p.resolve() != own),
-                 *ROOT.glob("problems/*.toml")]:
+                 *ROOT.glob("tests/*.py"), *ROOT.glob("problems/*.toml")]:
         text = path.read_text(encoding="utf-8")
-        for needle in ("/work/", "shared/spec", "problem-format.md", "spec §", "contract's §"):
-            assert needle not in text, (path.name, needle)
+        assert not MACHINE_PATH.search(text), path.name
+        climbing = [m.group(0) for m in CLIMBING_PATH.finditer(text)
+                    if not (path.parent / m.group(0)).resolve().is_relative_to(ROOT)]
+        assert not climbing, (path.name, climbing)
+        assert not [n for n in MARKDOWN_NAME.findall(text) if n not in markdown], path.name
+        cited = [m.group(1) for m in SECTION_CITATION.finditer(text)]
+        assert not [c for c in cited if c.strip("\"'").lower() != "paper"], (path.name, cited)
 
 
 def test_the_readme_names_every_module() -> None:
