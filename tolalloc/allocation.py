@@ -447,40 +447,40 @@ def _proven(problem: Problem, oracle: RequirementOracle, mode: Mode, found: _All
                        "bound"]
     start = time.perf_counter()
     found = _certify(problem, oracle, mode, found, max_rounds)
-    tried = [i for i, line in enumerate(found.lines) if needs_room(line, margin)]
-    found = _with_margin(problem, oracle, mode, found, margin, max_rounds)
+    found, in_vain = _with_margin(problem, oracle, mode, found, margin, max_rounds)
     seconds["certification"] = time.perf_counter() - start
     notes = uncertified_notes(problem, found.lines)
-    if tried and not found.lines[tried[0]].certified:
+    if in_vain:
         # The margin was tried and gave the proof too little room: say so, and what to try.
         notes.append(f"allocated again {100 * margin:.3g} % below the limits of "
-                     + ", ".join(found.lines[i].component.label for i in tried)
+                     + ", ".join(found.lines[i].component.label for i in in_vain)
                      + ", their proofs still lacked room: a larger --proof-margin (at most "
                      f"{MAX_PROOF_MARGIN}) may certify them")
     return found, notes
 
 
 def _with_margin(problem: Problem, oracle: RequirementOracle, mode: Mode, found: _Allocated,
-                 margin: float, max_rounds: int) -> _Allocated:
+                 margin: float, max_rounds: int) -> tuple[_Allocated, list[int]]:
     """The answer again with a proof margin below the limits of the requirements whose proof
     needs room (:func:`needs_room`), when that certifies more requirements; else ``found``
-    (and the oracle back at the limits)."""
+    (and the oracle back at the limits). Also: the requirements the margin was tried for in
+    vain."""
     which = [i for i, line in enumerate(found.lines) if needs_room(line, margin)]
     if not which:
-        return found
+        return found, []
     oracle.keep_margin(which, margin)
     try:
         result, lines = _solve(problem, oracle, mode, oracle.margined(found.exchange.cuts))
     except InfeasibleError:
         oracle.keep_margin([], 0.0)
-        return found
+        return found, which
     tighter = _certify(problem, oracle, mode, _Allocated(
         result, lines, found.rounds + result.rounds, len(result.cuts)), max_rounds)
     if sum(line.certified for line in tighter.lines) > sum(line.certified for line in
                                                              found.lines):
-        return tighter
+        return tighter, []
     oracle.keep_margin([], 0.0)
-    return found
+    return found, which
 
 
 def uncertified_notes(problem: Problem, lines: Sequence[ComponentResult]) -> list[str]:

@@ -594,9 +594,10 @@ def _reach(model: ErrorModel, box: WorkspaceBox, tolerances: NDArray, targets: l
            incumbent: dict[Target, tuple[float, NDArray]], limits: dict[Target, float],
            relative_tolerance: float) -> tuple[dict[Target, _Found], dict[Target, _Found]]:
     """The rotation errors of a serial chain (:mod:`tolalloc.proof.reach`), bounded over the
-    whole workspace at once, from one propagation with the smallest room any of them allows:
-    the targets whose bound meets the stopping rule (within the tolerance of the best value
-    found, or below the limit), and the tightest bounds of the others."""
+    whole workspace at once: the targets whose bound meets the stopping rule (within the
+    tolerance of the best value found, or below the limit), and the tightest bounds of the
+    others. The coordinates' propagation bounds the norm too; where it needs more points than
+    allowed, the norm is propagated alone (in the order with fewer polygon stages)."""
     reads = {t: how for t in targets if t.method == "worst-case"
              and (how := rotation_component(model, t.component)) is not None}
     if not reads:
@@ -605,22 +606,27 @@ def _reach(model: ErrorModel, box: WorkspaceBox, tolerances: NDArray, targets: l
     rooms = {t: relative_tolerance * _reference(incumbent[t][0], limits.get(t)) for t in reads}
     aimed = {t: _room_below_limit(incumbent[t][0], limits.get(t), rooms[t]) for t in reads}
     loose: dict[Target, _Found] = {}
-    found: dict[Target, _Found] = {}
-    for coordinates in (any(how != "norm" for how in reads.values()), False):
-        # The coordinates' propagation bounds the norm too; where it needs more points than
-        # allowed, the norm alone (in the order with fewer polygon stages) may not.
-        group = {t: how for t, how in reads.items() if t not in found and t not in loose
-                 and (coordinates or how == "norm")}
-        if group:
-            found |= _reach_group(stages, group, incumbent, limits, aimed, coordinates, loose)
-        # Proving the limit may need more polygon pieces than the points allow: then the
-        # stopping rule's room.
-        rest = {t: how for t, how in group.items() if t not in found and aimed[t] < rooms[t]}
-        if rest:
-            found |= _reach_group(stages, rest, incumbent, limits, rooms, coordinates, loose)
-        if not coordinates:
-            break
+    coordinates = any(how != "norm" for how in reads.values())
+    found = _reach_pass(stages, reads, incumbent, limits, (aimed, rooms), coordinates, loose)
+    norms = {t: how for t, how in reads.items()
+             if how == "norm" and t not in found and t not in loose}
+    if coordinates and norms:
+        found |= _reach_pass(stages, norms, incumbent, limits, (aimed, rooms), False, loose)
     return found, {t: candidate for t, candidate in loose.items() if t not in found}
+
+
+def _reach_pass(stages: list[RotationStage], reads: dict[Target, str],
+                incumbent: dict[Target, tuple[float, NDArray]], limits: dict[Target, float],
+                rooms: tuple[dict[Target, float], dict[Target, float]], coordinates: bool,
+                loose: dict[Target, _Found]) -> dict[Target, _Found]:
+    """:func:`_reach_group` with the rooms aimed below the limits, then, for the targets that
+    needed more polygon pieces than the points allow, with the stopping rule's rooms."""
+    aimed, standard = rooms
+    found = _reach_group(stages, reads, incumbent, limits, aimed, coordinates, loose)
+    rest = {t: how for t, how in reads.items() if t not in found and aimed[t] < standard[t]}
+    if rest:
+        found |= _reach_group(stages, rest, incumbent, limits, standard, coordinates, loose)
+    return found
 
 
 def _room_below_limit(best: float, limit: float | None, room: float) -> float:

@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING, Annotated, Any, Literal, Optional
 import typer
 from typer.core import TyperGroup
 
-from .formatting import number, pose_spans, pose_text
+from .formatting import margin_text, number, pose_spans, pose_text
 
 if TYPE_CHECKING:
     from rich.console import Console
@@ -257,10 +257,7 @@ def _unit(problem: Problem, quantity: Any) -> str:
 
 
 def _component_unit(problem: Problem, output: str, component: str) -> str:
-    """The file's unit of an output component (a length or an angle)."""
-    from .problem import component_quantity
-
-    return _unit(problem, component_quantity(problem.output(output).kind, component))
+    return problem.component_unit(output, component)
 
 
 def _pose_text(problem: Problem, pose: dict[str, float]) -> str:
@@ -764,11 +761,10 @@ def _render_margins(problem: Problem, console: Console, document: dict[str, Any]
         allocated = line.get("allocated_limit")
         if allocated is None or allocated >= line["limit"]:
             continue
-        unit = _component_unit(problem, line["output"], line["component"])
-        console.print(
-            f"Proof margin: {line['output']}.{line['component']} was allocated against "
-            f"{fmt(allocated)} {unit}, {fmt(100 * (1 - allocated / line['limit']), 3)} % below "
-            "its limit, so that its proof has room (--proof-margin).", markup=False)
+        console.print(margin_text(f"{line['output']}.{line['component']}", allocated,
+                                  line["limit"], _component_unit(problem, line["output"],
+                                                                 line["component"])),
+                      markup=False)
 
 
 def _render_certification(console: Console, document: dict[str, Any], certify: bool) -> None:

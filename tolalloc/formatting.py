@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 
-__all__ = ["POSE_RESOLUTION", "number", "pose_spans", "pose_text"]
+__all__ = ["POSE_RESOLUTION", "margin_text", "number", "pose_spans", "pose_text"]
 
 
 def number(value: float | None, digits: int = 6) -> str:
@@ -60,3 +60,21 @@ def pose_text(pose: Mapping[str, float], digits: int = 4, empty: str = "-",
 def pose_spans(ranges: Mapping[str, tuple[float, float]]) -> dict[str, float]:
     """The width of each range ``(low, high)``, for :func:`pose_text`."""
     return {name: high - low for name, (low, high) in ranges.items()}
+
+
+def margin_text(label: str, allocated: float, limit: float, unit: str) -> str:
+    """A requirement an allocation held below its limit by the proof margin, for a reader.
+
+    Parameters
+    ----------
+    label
+        ``OUTPUT.COMPONENT``.
+    allocated, limit
+        The limit it was allocated against, and its own. [file unit]
+    unit
+        The file's unit of the component.
+    """
+    share = 100 * (1 - allocated / limit)
+    return (f"Proof margin: {label} was allocated against {number(allocated)} {unit}, "
+            f"{number(share, 3)} % below its limit, so that its proof has room "
+            "(--proof-margin).")

@@ -156,6 +156,10 @@ class Problem:
                 return output
         raise KeyError(name)
 
+    def component_unit(self, output: str, component: str) -> str:
+        """The file's unit of an output component (its length or its angle unit)."""
+        return self.units.unit(component_quantity(self.output(output).kind, component))
+
     def to_file_units(self, value: float, quantity: QuantityKind) -> float:
         return self.units.from_internal(value, quantity)
 

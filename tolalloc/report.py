@@ -22,8 +22,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .files import atomic_write, check_output_directory, check_replaceable
+from .formatting import margin_text, pose_spans, pose_text
 from .formatting import number as num
-from .formatting import pose_spans, pose_text
 from .progress import report
 
 if TYPE_CHECKING:
@@ -486,9 +486,7 @@ def _workspace_text(problem: Problem) -> str:
 
 
 def _component_unit(problem: Problem, output: str, component: str) -> str:
-    from .problem import component_quantity
-
-    return problem.units.unit(component_quantity(problem.output(output).kind, component))
+    return problem.component_unit(output, component)
 
 
 def _pose(problem: Problem, pose: dict[str, float]) -> str:
@@ -599,18 +597,14 @@ def _allocation_blocks(problem: Problem, doc: dict[str, Any]) -> list[Block]:
                 "marginal cost", "at"], requirements,
                ["limit", "worst case", "bound", "marginal cost"]),
     ]
-    blocks += [Paragraph(_margin_text(r)) for r in doc["requirements"]
+    blocks += [Paragraph(margin_text(f"{r['output']}.{r['component']}", r["allocated_limit"],
+                                     r["limit"], _component_unit(problem, r["output"],
+                                                                 r["component"])))
+               for r in doc["requirements"]
                if r.get("allocated_limit") is not None and r["allocated_limit"] < r["limit"]]
     blocks += [Paragraph(f"Note: {note}.") for note in doc.get("notes", [])]
     return blocks
 
-
-def _margin_text(line: dict[str, Any]) -> str:
-    """A requirement held below its limit by the proof margin, for a reader."""
-    share = 100 * (1 - line["allocated_limit"] / line["limit"])
-    return (f"Proof margin: {line['output']}.{line['component']} was allocated against "
-            f"{num(line['allocated_limit'])}, {share:.3g} % below its limit, so that its proof "
-            "has room.")
 
 
 def _maps_section(results: _Results, figures: dict[str, bytes],

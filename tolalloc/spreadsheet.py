@@ -18,7 +18,7 @@ from typing import Any
 
 from .errors import ProblemError
 from .files import atomic_write
-from .problem import Problem, component_quantity
+from .problem import Problem
 
 __all__ = [
     "SHEETS",
@@ -114,7 +114,7 @@ def _widths(sheet: Any, page: Sheet) -> None:
 
 
 def _unit(problem: Problem, output: str, component: str) -> str:
-    return problem.units.unit(component_quantity(problem.output(output).kind, component))
+    return problem.component_unit(output, component)
 
 
 def _shared(units: Sequence[str]) -> str:
