@@ -297,5 +297,5 @@ def test_analyze_without_the_proof_reports_no_bound() -> None:
         [line["worst_case"] for line in proven["results"]], rel=1e-12)
     table = invoke("analyze", "--no-certify")
     assert_clean(table)
-    assert "yes" not in table.output.replace("every", "")
+    assert "yes" not in table.output
     assert "unproven" in table.output
