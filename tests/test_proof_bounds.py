@@ -681,3 +681,30 @@ def test_boxes_at_the_float_resolution_end_the_search() -> None:
     # the leaves tile the second side exactly once
     leaves = np.concatenate(seen)[np.concatenate(seen)[:, 1] == np.spacing(2.0)]
     assert leaves.shape[0] == 13
+
+
+def test_splitting_by_spread_spends_boxes_on_the_variable_that_matters() -> None:
+    """f(x) = 1 - (x0 - 0.3)^2 + 0.001 x1 over [-1, 1]^2, bounded by a Lipschitz form
+    ``f(c) + L0 r0 + L1 r1`` (L0 = 2.6 >= |df/dx0|, L1 = 0.001): its maximum 1.001 (at
+    x0 = 0.3, x1 = 1, the closed form) is proven either way, and the spreads ``(L0 r0,
+    L1 r1)`` (the smear rule) split across x0 alone, with fewer boxes than halving the widest
+    side."""
+
+    def value(x: np.ndarray) -> np.ndarray:
+        return 1.0 - (x[:, 0] - 0.3) ** 2 + 0.001 * x[:, 1]
+
+    def bounds(lo: np.ndarray, hi: np.ndarray, steer: bool) -> object:
+        centre, radius = 0.5 * (lo + hi), 0.5 * (hi - lo)
+        spread = radius * np.array([2.6, 0.001])
+        ub = (value(centre) + spread.sum(axis=1)) * (1 + 1e-12)
+        return (ub[:, None], None, spread) if steer else ub[:, None]
+
+    boxes = {}
+    for steer in (True, False):
+        result = certified_maxima(lambda lo, hi, s=steer: bounds(lo, hi, s),
+                                  lambda x: value(x)[:, None], [-1.0, -1.0], [1.0, 1.0],
+                                  relative_tolerance=1e-3, batch=256)[0]
+        assert result.converged
+        assert 1.001 - 1e-12 <= result.bound <= 1.001 * (1 + 1e-3) + 1e-12
+        boxes[steer] = result.boxes
+    assert boxes[True] < boxes[False] / 10  # measured: 787 against 153 679

@@ -768,11 +768,18 @@ class _OutputProof:
     # -- the two callbacks of the branch and bound -------------------------------------------
 
     def interval_bounds(self, box_lower: NDArray, box_upper: NDArray,
-                        levels: NDArray) -> NDArray:
-        """Proven bounds ``(N, K)`` of every target over each box."""
+                        levels: NDArray) -> tuple[NDArray, None, NDArray]:
+        """Proven bounds ``(N, K)`` of every target over each box, and the spread ``(N, d)``
+        of each motion variable: its half width times the weighted slopes of the block's
+        entries, ``r_i sum_rj t_j max|dJ_rj/dq_i|``, the first-order share of the bounds'
+        excess that splitting across it halves (the smear rule)."""
         assert self.enclosure is not None
         bounds = np.empty((box_lower.shape[0], len(self.targets)))
         centred = self.enclosure.centred(box_lower, box_upper)
+        parts = centred.parts
+        assert parts is not None
+        spread = np.einsum("brjd,j->bd", np.abs(parts.gm) + parts.g_rad,
+                           self.weights) * centred.radius
         for k, (target, local_rows) in enumerate(zip(self.targets, self.local, strict=True)):
             if target.method == "rss":
                 magnitude = np.maximum(np.abs(centred.box_lower[:, local_rows]),
@@ -785,7 +792,7 @@ class _OutputProof:
             else:
                 bounds[:, k] = scalar_worst_case_bounds_centred(centred, self.weights,
                                                                 local_rows)[:, 0]
-        return bounds
+        return bounds, None, spread
 
     def point_values(self, points: NDArray) -> NDArray:
         """Values ``(N, K)`` at points of the dependencies' sub-box: lower bounds attained

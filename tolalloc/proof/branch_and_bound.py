@@ -113,7 +113,9 @@ def certified_maxima(
     One tree of boxes serves all objectives: a box stays while some objective still needs it
     (its bound for that objective above that objective's incumbent plus tolerance).  Each
     iteration takes, for every unconverged objective, its boxes of largest bound (``batch``
-    in all), splits each at the middle of its widest side (relative to the original box), and
+    in all), splits each at the middle of one side (the one whose variable widens the box's
+    bounds most when ``interval_bounds`` says so, else the widest relative to the original
+    box), and
     bounds the ``2 * batch`` children with ONE call of ``interval_bounds`` and evaluates their
     midpoints with one call of ``point_values``.
 
@@ -130,7 +132,11 @@ def certified_maxima(
         ``(box_lower (M, d), box_upper (M, d)) -> bounds (M, K)`` upper bounds of each
         objective over each box [objective units], or ``-> (bounds, slopes)`` with ``slopes``
         ``(M, K, d)`` in ``{-1, 0, +1}``: ``+1`` (``-1``) only where the objective is proven
-        strictly increasing (decreasing) in that variable on the whole closed box.
+        strictly increasing (decreasing) in that variable on the whole closed box; or
+        ``-> (bounds, slopes or None, spread)`` with ``spread`` ``(M, d)``, how much each
+        variable widens the box's bounds (e.g. its half width times the largest slope of the
+        enclosed quantities): each box is then split across the variable of largest spread
+        (the smear rule), which only steers the search.
     point_values
         ``points (M, d) -> (M, K)`` values at the points (exact, or lower bounds attained there).
     lower, upper
@@ -255,6 +261,7 @@ class _Search:
         self.lo = np.empty((0, d))
         self.hi = np.empty((0, d))
         self.ub = np.empty((0, k))
+        self.spread = np.empty((0, d))
         self.alive = np.empty((0, k), dtype=bool)
         self.pruned = np.full(k, -np.inf)
         self.inc = np.full(k, -np.inf)
@@ -296,8 +303,9 @@ class _Search:
         return sel
 
     def split(self, sel: NDArray[np.intp]) -> None:
-        """Split each box of ``sel`` in two along its widest side relative to the original box
-        and bound the children; a box that cannot be split is retired as a final leaf."""
+        """Split each box of ``sel`` in two across the variable of largest spread (where the
+        bounds gave one), else along its widest side relative to the original box, and bound
+        the children; a box that cannot be split is retired as a final leaf."""
         width0 = self.hi0 - self.lo0
         splittable = width0 > 0
         d = self.lo0.size
@@ -309,6 +317,9 @@ class _Search:
         rows = np.arange(sel.size)
         if d:
             axis = np.argmax(rel_width, axis=1)
+            spread = np.where(can_cut, self.spread[sel], -1.0)
+            steered = np.max(spread, axis=1) > 0  # no spread known (or all nil): the widest
+            axis[steered] = np.argmax(spread[steered], axis=1)
             cut = middle[rows, axis]
             final = ~can_cut[rows, axis]
         else:
@@ -364,15 +375,15 @@ class _Search:
 
     def _call_bounds(
         self, lo: FloatArray, hi: FloatArray, k: int | None
-    ) -> tuple[FloatArray, NDArray[np.int8] | None]:
+    ) -> tuple[FloatArray, NDArray[np.int8] | None, FloatArray]:
         if self.levels:
             level = self.level if self.level is not None else np.full(int(k or 1), -np.inf)
             out = self.interval_bounds(lo, hi, level)
         else:
             out = self.interval_bounds(lo, hi)
-        slopes = None
+        slopes = spread = None
         if isinstance(out, tuple):
-            out, slopes = out
+            out, slopes, spread = out if len(out) == 3 else (*out, None)
         ub = np.asarray(out, dtype=np.float64)
         n = lo.shape[0]
         kk = int(k) if k is not None else (int(ub.size // n) if n else 1)
@@ -383,7 +394,9 @@ class _Search:
         self.processed += n
         if slopes is not None:
             slopes = np.asarray(slopes).reshape(n, kk, lo.shape[1]).astype(np.int8)
-        return _clean_bounds(ub), slopes
+        spread = np.zeros(lo.shape) if spread is None else np.nan_to_num(
+            np.asarray(spread, dtype=np.float64).reshape(lo.shape), nan=0.0, posinf=_BIG)
+        return _clean_bounds(ub), slopes, spread
 
     def retire(self, mask: NDArray[np.bool_], *, compact: bool = True) -> None:
         """Stop the (box, objective) pairs in ``mask``, keeping their bounds in ``pruned``;
@@ -398,6 +411,7 @@ class _Search:
             self.record_boxes(self.lo[~keep], self.hi[~keep], self.ub[~keep])
             self.lo, self.hi = self.lo[keep], self.hi[keep]
             self.ub, self.alive = self.ub[keep], self.alive[keep]
+            self.spread = self.spread[keep]
 
     def remove(self, index: NDArray[np.intp]) -> None:
         """Remove boxes (their children replace them)."""
@@ -405,6 +419,7 @@ class _Search:
         rest[index] = False
         self.lo, self.hi = self.lo[rest], self.hi[rest]
         self.ub, self.alive = self.ub[rest], self.alive[rest]
+        self.spread = self.spread[rest]
 
     def add(
         self,
@@ -412,7 +427,7 @@ class _Search:
         hi: FloatArray,
         parent_ub: FloatArray,
         alive: NDArray[np.bool_],
-        bounded: tuple[FloatArray, NDArray[np.int8] | None] | None = None,
+        bounded: tuple[FloatArray, NDArray[np.int8] | None, FloatArray] | None = None,
     ) -> None:
         """Bound new boxes, raise the incumbents at their midpoints, apply monotonicity
         (dropping boxes or replacing them by faces, which are bounded in turn), store them."""
@@ -420,12 +435,13 @@ class _Search:
         for _ in range(lo.shape[1] + 1):
             if lo.shape[0] == 0:
                 return
-            ub, slopes = bounded if bounded is not None else self._call_bounds(lo, hi, self.k)
+            ub, slopes, spread = (bounded if bounded is not None
+                                  else self._call_bounds(lo, hi, self.k))
             bounded = None
             ub = np.minimum(ub, parent_ub)  # a parent's bound also holds on its children
             self._raise_incumbents(lo, hi, ub)
             if slopes is None:
-                self._store(lo, hi, ub, alive)
+                self._store(lo, hi, ub, alive, spread)
                 return
             thick = (hi > lo)[:, None, :]
             up = (slopes > 0) & thick & alive[:, :, None]
@@ -433,7 +449,7 @@ class _Search:
             inside = (up & (hi < self.hi0)[:, None, :]) | (down & (lo > self.lo0)[:, None, :])
             drop = np.any(inside, axis=2)
             face = ~drop & np.any(up | down, axis=2)
-            self._store(lo, hi, ub, alive & ~drop & ~face)
+            self._store(lo, hi, ub, alive & ~drop & ~face, spread)
             m_idx, k_idx = np.nonzero(face)
             # Faces on the boundary of the motion box, each for its own objective.
             f_up, f_down = up[m_idx, k_idx], down[m_idx, k_idx]
@@ -442,10 +458,11 @@ class _Search:
             f_alive = np.zeros((m_idx.size, self.k), dtype=bool)
             f_alive[np.arange(m_idx.size), k_idx] = True
             lo, hi, parent_ub, alive = f_lo, f_hi, ub[m_idx], f_alive
-        self._store(lo, hi, parent_ub, alive)  # not reached; parents' bounds would hold
+        self._store(lo, hi, parent_ub, alive, np.zeros(lo.shape))  # not reached
 
     def _store(
-        self, lo: FloatArray, hi: FloatArray, ub: FloatArray, alive: NDArray[np.bool_]
+        self, lo: FloatArray, hi: FloatArray, ub: FloatArray, alive: NDArray[np.bool_],
+        spread: FloatArray,
     ) -> None:
         keep = np.any(alive, axis=1)
         if not np.all(keep):
@@ -454,6 +471,7 @@ class _Search:
             self.lo = np.concatenate([self.lo, lo[keep]])
             self.hi = np.concatenate([self.hi, hi[keep]])
             self.ub = np.concatenate([self.ub, ub[keep]])
+            self.spread = np.concatenate([self.spread, spread[keep]])
             self.alive = np.concatenate([self.alive, alive[keep]])
 
     def record_boxes(self, lo: FloatArray, hi: FloatArray, ub: FloatArray) -> None:
@@ -477,6 +495,10 @@ class _Search:
         better = top > self.inc
         self.inc = np.where(better, top, self.inc)
         self.inc_point[better] = mids[best[better]]
+
+
+#: Stands for an infinite spread (a variable whose enclosures are unbounded goes first).
+_BIG = 1e300
 
 
 def _clean_bounds(ub: FloatArray) -> FloatArray:
