@@ -16,10 +16,13 @@ from __future__ import annotations
 import json
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -433,6 +436,16 @@ def test_chunks_hold_every_case_once_with_neighbours_together(tmp_path, jobs):
 # --------------------------------------------------------------------------- exit codes, signals
 
 
+@pytest.fixture
+def private_tmp() -> Iterator[Path]:
+    """An empty directory for a child's TMPDIR, with a short path: multiprocessing puts its
+    sockets there, and a socket's path may not exceed 107 bytes (pytest's own directories,
+    numbered per run, come close)."""
+    directory = Path(tempfile.mkdtemp(prefix="tt-"))
+    yield directory
+    shutil.rmtree(directory, ignore_errors=True)
+
+
 def run_cli(arguments: list[str], tmp: Path, **options) -> subprocess.CompletedProcess:
     """`tolalloc` as a process with a private, initially empty TMPDIR."""
     env = {**os.environ, "TMPDIR": str(tmp), "COLUMNS": "80"}
@@ -440,14 +453,13 @@ def run_cli(arguments: list[str], tmp: Path, **options) -> subprocess.CompletedP
                           capture_output=True, text=True, timeout=180, **options)
 
 
-def test_every_case_infeasible_exits_5_with_the_journal_intact(tmp_path):
+def test_every_case_infeasible_exits_5_with_the_journal_intact(tmp_path, private_tmp):
     """docs/reference.md, "Exit codes": a study that finishes with failed or infeasible cases
     exits with code 5 and a summary line counting them; the journal holds every case, once,
     as a whole line. Run in a private TMPDIR, which is empty afterwards (no tolalloc-jit-*, no
     pymp-*, nothing)."""
     path = write_study(tmp_path / "s", limits=[0.0001, 0.0002], spans=[20, 40], name="hopeless")
-    tmp = tmp_path / "tmp"
-    tmp.mkdir()
+    tmp = private_tmp
     done = run_cli(["study", str(path), "--jobs", "2", "--out", str(tmp_path / "out")], tmp)
     assert done.returncode == EXIT_STUDY_FAILURES, done.stderr
     assert "Traceback" not in done.stderr + done.stdout
@@ -461,13 +473,12 @@ def test_every_case_infeasible_exits_5_with_the_journal_intact(tmp_path):
     assert os.listdir(tmp) == []
 
 
-def test_sigterm_keeps_the_journal_and_says_how_to_resume(tmp_path):
+def test_sigterm_keeps_the_journal_and_says_how_to_resume(tmp_path, private_tmp):
     """SIGTERM stops a run as Ctrl-C does: exit 143, one line saying that the finished cases
     are kept and how to resume, workers stopped, the journal whole, nothing left in TMPDIR
     (no "leaked semaphore" warnings); running again finishes the study."""
     path = write_study(tmp_path / "s", limits=[0.05, 0.1, 0.15, 0.2, 0.25, 0.3], spans=[20, 40])
-    tmp, out = tmp_path / "tmp", tmp_path / "out"
-    tmp.mkdir()
+    tmp, out = private_tmp, tmp_path / "out"
     command = [sys.executable, "-m", "tolalloc.cli", "study", str(path), "--jobs", "1",
                "--out", str(out)]
     env = {**os.environ, "TMPDIR": str(tmp)}
