@@ -14,7 +14,7 @@ import shutil
 import tempfile
 from typing import Any
 
-__all__ = ["CHUNK", "MappedFunction", "compile_function", "jit_enabled"]
+__all__ = ["CHUNK", "MappedFunction", "compile_function", "compile_library", "jit_enabled"]
 
 
 def jit_enabled() -> bool:
@@ -136,3 +136,46 @@ class MappedFunction:
             for out, result in zip(outs, results, strict=True):
                 out[full_chunks * size :] = result[:filled]
         return outs
+
+
+def compile_library(source: str, name: str) -> Any:
+    """A C source compiled to a shared library and loaded (``ctypes.CDLL``), or None when
+    compiling is off (:func:`jit_enabled`) or fails.
+
+    Compiled without contraction of multiplications and additions into fused operations and
+    without fast-math, so that every floating-point operation rounds as the source says; the
+    files are made in a private temporary directory that is removed once the library is
+    loaded.
+
+    Parameters
+    ----------
+    source
+        The C source.
+    name
+        The library's file name (without extension).
+    """
+    if not jit_enabled():
+        return None
+    import ctypes
+    import subprocess
+
+    compiler = shutil.which(os.environ.get("CC", "gcc")) or shutil.which("cc")
+    if compiler is None:
+        return None
+    directory = tempfile.mkdtemp(prefix="tolalloc-jit-")
+    try:
+        c_file = os.path.join(directory, f"{name}.c")
+        library = os.path.join(directory, f"{name}.so")
+        with open(c_file, "w", encoding="ascii") as stream:
+            stream.write(source)
+        done = subprocess.run(
+            [compiler, "-O2", "-shared", "-fPIC", "-ffp-contract=off", "-fno-fast-math",
+             "-fno-math-errno", "-o", library, c_file, "-lm"],
+            capture_output=True, timeout=120, check=False)
+        if done.returncode != 0:
+            return None
+        return ctypes.CDLL(library)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    finally:
+        shutil.rmtree(directory, ignore_errors=True)

@@ -710,6 +710,12 @@ _JUMPS: dict[str, Callable[..., Any]] = {
 
 # Program step kinds.
 _INPUT, _CONST, _OUTPUT, _UNARY, _BINARY = range(5)
+_KINDS = (_INPUT, _CONST, _OUTPUT, _UNARY, _BINARY)
+_UNSET = object()
+#: The rules :mod:`tolalloc.proof.native` computes in C, with its step codes.
+_NATIVE_RULES: dict[Any, int] = {
+    _assign: 2, _neg: 3, _sq: 4, _twice: 5, _sqrt: 6, _inv: 7, _fabs: 8, _sin: 9, _cos: 10,
+    _add: 11, _sub: 12, _mul: 13, _div: 14}
 
 
 def _op_names() -> dict[int, str]:
@@ -777,6 +783,7 @@ class IntervalFunction:
         self._work_size = int(function.sz_w())
         self._program = self._compile(function)
         self._schedule: _Schedule | None = None
+        self._native: Any = _UNSET  # the compiled program (None: not available), made once
 
     @staticmethod
     def _compile(function: Any) -> list[tuple[int, Any, int, int, int, Any]]:
@@ -859,20 +866,26 @@ class IntervalFunction:
         self, lower: ArrayLike, upper: ArrayLike, *, track_jumps: bool,
         grouped: bool | None = None,
     ) -> tuple[NDArray[np.float64], NDArray[np.float64], Any]:
-        """Few boxes (``grouped`` None): the instructions level by level, those of one rule
-        and level at once (see :class:`_Schedule`); many: one by one.  Both give the same
+        """By the compiled rules where they serve (``grouped`` None; see
+        :meth:`_run_native`), else: few boxes, the instructions level by level, those of one
+        rule and level at once (see :class:`_Schedule`); many: one by one.  All give the same
         numbers, except where the one-by-one evaluation takes a scalar shortcut for a fixed
         input (a product with an exact zero, a sum of two fixed values): there the grouped
-        rules, which see arrays, may round one ulp or 1e-300 further out."""
+        rules, which see arrays, may round one ulp or 1e-300 further out; and the compiled
+        ``sin`` and ``cos`` are C's, which may differ from numpy's by an ulp (within the
+        widening of both)."""
         lo_in, hi_in, single = self._check_input(lower, upper)
         n_box = lo_in.shape[0]
         out_lo = np.zeros((n_box, self.n_out))
         out_hi = np.zeros((n_box, self.n_out))
         jumps = np.zeros(n_box, dtype=bool)
+        automatic = grouped is None
         if grouped is None:
             grouped = 0 < n_box <= _GROUP_BOXES
         with np.errstate(all="ignore"):
-            if grouped:
+            if automatic and self._run_native(lo_in, hi_in, out_lo, out_hi):
+                pass  # the compiled rules: the one-by-one evaluation's numbers
+            elif grouped:
                 if self._schedule is None:
                     self._schedule = _Schedule(self._program)
                 self._schedule.run(lo_in, hi_in, out_lo, out_hi, jumps if track_jumps else None)
@@ -907,6 +920,25 @@ class IntervalFunction:
         """The instructions one by one, whatever the number of boxes (the reference for the
         grouped evaluation)."""
         return self._evaluate(lower, upper, track_jumps=track_jumps, grouped=False)
+
+    def _run_native(self, lo_in: NDArray, hi_in: NDArray, out_lo: NDArray,
+                    out_hi: NDArray) -> bool:
+        """Evaluate by the compiled rules (:mod:`tolalloc.proof.native`) where they give the
+        numbers the automatic choice of :meth:`_evaluate` would (a program without jumps or
+        other rules; not for the many boxes with a fixed input column that the one-by-one
+        evaluation takes as a scalar). Whether it did."""
+        if self._native is _UNSET:
+            from .native import native_program
+
+            self._native = native_program(self._program, _NATIVE_RULES, _KINDS, self.n_in,
+                                          self.n_out, self._work_size)
+        if self._native is None or lo_in.shape[0] == 0:
+            return False
+        if lo_in.shape[0] > _GROUP_BOXES and np.any(
+                np.all((lo_in == lo_in[0]) & (hi_in == lo_in[0]), axis=0)):
+            return False  # a fixed column: the one-by-one evaluation takes it as a scalar
+        self._native(lo_in, hi_in, out_lo, out_hi)
+        return True
 
     def _run_each(self, lo_in: NDArray, hi_in: NDArray, out_lo: NDArray, out_hi: NDArray,
                   jumps: NDArray | None) -> None:

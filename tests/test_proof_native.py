@@ -1,0 +1,167 @@
+"""Tests of :mod:`tolalloc.proof.native` (the interval rules compiled to C).
+
+Independent reference: the numpy one-by-one evaluation of :mod:`tolalloc.proof.intervals`
+(``IntervalFunction._evaluate_each``), whose soundness ``tests/test_proof_intervals.py``
+checks against casadi's point values and exact rational arithmetic. The compiled rules repeat
+its floating-point operations one for one, so without ``sin`` and ``cos`` (a library's) the
+enclosures must be equal bit for bit; with them, within a few ulps, and still enclosing
+casadi's values.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from tolalloc.certification import block_enclosure
+from tolalloc.errormodel import WorkspaceBox, error_model
+from tolalloc.problem import load_problem
+from tolalloc.proof import native
+from tolalloc.proof.intervals import IntervalFunction
+
+ROOT = Path(__file__).resolve().parents[1]
+
+pytestmark = pytest.mark.skipif(native._library() is None, reason="no C compiler")
+
+X = ca.SX.sym("x", 3)
+UNARY = [lambda a: -a, lambda a: a * a, lambda a: a + a, lambda a: ca.sqrt(a),
+         lambda a: 1 / a, ca.fabs]
+BINARY = [lambda a, b: a + b, lambda a, b: a - b, lambda a, b: a * b, lambda a, b: a / b]
+CONSTANTS = [0.0, -0.0, 1.0, -2.5, 3.0, 1e-310, 1e200, -1e200]
+
+
+def trees(depth: int, unary: list) -> st.SearchStrategy:
+    """Random expressions of the compiled rules in the three variables, constants included."""
+    leaf = st.one_of(st.sampled_from([X[0], X[1], X[2]]),
+                     st.sampled_from(CONSTANTS).map(ca.SX),
+                     st.floats(-3.0, 3.0).map(ca.SX))
+    if depth == 0:
+        return leaf
+    sub = trees(depth - 1, unary)
+    return st.one_of(
+        leaf,
+        st.tuples(st.sampled_from(unary), sub).map(lambda t: t[0](t[1])),
+        st.tuples(st.sampled_from(BINARY), sub, sub).map(lambda t: t[0](t[1], t[2])))
+
+
+def random_boxes(seed: int, n_box: int) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    lo = rng.uniform(-2.0, 2.0, (n_box, 3))
+    hi = lo + rng.uniform(0.0, 1.5, (n_box, 3)) * (rng.random((n_box, 3)) < 0.9)
+    return lo, hi
+
+
+def compiled_and_numpy(function: IntervalFunction, lo: np.ndarray, hi: np.ndarray):
+    scratch = np.zeros((lo.shape[0], function.n_out))
+    assert function._run_native(lo, hi, scratch, scratch.copy()), "the compiled rules serve"
+    compiled = function.with_smoothness(lo, hi)
+    reference = function._evaluate_each(lo, hi, track_jumps=True)
+    return compiled, reference
+
+
+@settings(max_examples=80, deadline=None)
+@given(data=st.data(), seed=st.integers(0, 2**31), n_box=st.sampled_from([2, 5, 40, 900]))
+def test_compiled_rules_equal_the_numpy_rules_bit_for_bit(data: st.DataObject, seed: int,
+                                                         n_box: int) -> None:
+    expression = ca.vertcat(*(data.draw(trees(4, UNARY)) for _ in range(3)))
+    function = IntervalFunction(ca.Function("f", [X], [expression]))
+    lo, hi = random_boxes(seed, n_box)
+    compiled, reference = compiled_and_numpy(function, lo, hi)
+    for a, b in zip(compiled, reference, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+@settings(max_examples=40, deadline=None)
+@given(data=st.data(), seed=st.integers(0, 2**31))
+def test_compiled_sin_and_cos_are_within_ulps_of_numpy_and_enclose_casadi(
+        data: st.DataObject, seed: int) -> None:
+    expression = ca.vertcat(*(data.draw(trees(3, [*UNARY, ca.sin, ca.cos])) for _ in range(2)),
+                            ca.sin(X[0]) * ca.cos(X[1] + X[2]))
+    casadi_function = ca.Function("f", [X], [expression])
+    function = IntervalFunction(casadi_function)
+    lo, hi = random_boxes(seed, 64)
+    (c_lo, c_hi, smooth), (r_lo, r_hi, _) = compiled_and_numpy(function, lo, hi)
+    assert np.all(smooth)
+    np.testing.assert_allclose(c_lo, r_lo, rtol=1e-13, atol=1e-300)
+    np.testing.assert_allclose(c_hi, r_hi, rtol=1e-13, atol=1e-300)
+    rng = np.random.default_rng(seed)
+    for _ in range(8):  # casadi's values at points of each box lie inside
+        points = lo + (hi - lo) * rng.random(lo.shape)
+        values = np.array(casadi_function(points.T)).T
+        ok = np.isnan(values) | ((c_lo <= values) & (values <= c_hi))
+        assert np.all(ok)
+
+
+def test_special_cases_equal_the_numpy_rules() -> None:
+    """Division and inverse across zero, square roots of negative boxes, products with an
+    exact zero, overflow to infinity and subnormal results."""
+    x = X
+    expression = ca.vertcat(
+        x[0] / x[1], 1 / x[1], ca.sqrt(x[2]), 0 * x[0], x[0] * 0.0 + 3, x[0] * -2.0,
+        x[0] / -4.0, x[0] / 0.0, (x[0] * 1e200) * (x[1] * 1e200), x[2] * 1e-310,
+        -ca.sqrt(x[0] * x[0] + 1e-320), ca.fabs(x[1] - x[2]) - (x[1] - x[2]) ** 2)
+    function = IntervalFunction(ca.Function("special", [X], [expression]))
+    lo = np.array([[-1.0, -1.0, -2.0], [0.5, 0.0, -1.0], [-3.0, 2.0, 0.0], [1.0, -0.5, -0.0]])
+    hi = np.array([[1.0, 1.0, -1.0], [2.0, 3.0, 4.0], [-1.0, 2.5, 1e-300], [1.0, 0.0, 0.0]])
+    compiled, reference = compiled_and_numpy(function, lo, hi)
+    for a, b in zip(compiled, reference, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert np.isinf(compiled[0][0, 0]) and np.isinf(compiled[1][0, 1])  # across zero
+
+
+@pytest.mark.parametrize(("problem", "label"), [("femoral_neck", "axis.angle"),
+                                                ("six_joint_arm", "tool_point.norm")])
+def test_the_flagship_and_arm_enclosures_are_the_numpy_ones(problem: str, label: str) -> None:
+    """The Taylor-form Jacobian functions the proofs evaluate (the flagship's line angle, the
+    six-joint arm's tool point: thousands of instructions, sin and cos)."""
+    loaded = load_problem(ROOT / "problems" / f"{problem}.toml")
+    model = error_model(loaded)
+    box = WorkspaceBox.of(loaded)
+    component = next(c for c in model.components if c.label == label)
+    dependencies, enclosure = block_enclosure(
+        model, box, list(component.rows), [int(c) for c in model.component_columns(component)])
+    assert enclosure is not None
+    function = enclosure.enclosure._taylor or enclosure.enclosure._combined
+    rng = np.random.default_rng(3)
+    lower, upper = box.lower[dependencies], box.upper[dependencies]
+    lo = lower + (upper - lower) * rng.random((300, len(dependencies)))
+    hi = np.minimum(lo + (upper - lower) * 0.05 * rng.random(lo.shape), upper)
+    (c_lo, c_hi, c_smooth), (r_lo, r_hi, r_smooth) = compiled_and_numpy(function, lo, hi)
+    np.testing.assert_allclose(c_lo, r_lo, rtol=1e-13, atol=1e-300)
+    np.testing.assert_allclose(c_hi, r_hi, rtol=1e-13, atol=1e-300)
+    np.testing.assert_array_equal(c_smooth, r_smooth)
+
+
+def test_programs_with_jumps_and_fixed_columns_keep_the_numpy_rules() -> None:
+    with_jump = IntervalFunction(ca.Function("j", [X], [ca.sign(X[0]) * X[1]]))
+    assert not with_jump._run_native(np.zeros((3, 3)), np.ones((3, 3)),
+                                     np.zeros((3, 1)), np.zeros((3, 1)))
+    assert with_jump._native is None
+    product = IntervalFunction(ca.Function("p", [X], [X[0] * X[1] + X[2]]))
+    lo, hi = random_boxes(0, 1000)
+    lo[:, 1] = hi[:, 1] = 0.0  # fixed: the one-by-one rules take it as the scalar 0
+    assert not product._run_native(lo, hi, np.zeros((1000, 1)), np.zeros((1000, 1)))
+    np.testing.assert_array_equal(product(lo, hi)[0], product._evaluate_each(
+        lo, hi, track_jumps=False)[0])
+
+
+def test_compiling_is_switched_off_and_leaves_no_files(monkeypatch: pytest.MonkeyPatch,
+                                                       tmp_path) -> None:
+    monkeypatch.setenv("TMPDIR", str(tmp_path))
+    monkeypatch.setattr(tempfile, "tempdir", None)
+    from tolalloc.compiled import compile_library
+
+    assert compile_library("int answer(void) { return 42; }", "answer").answer() == 42
+    assert os.listdir(tmp_path) == []
+    monkeypatch.setenv("TOLALLOC_JIT", "0")
+    assert compile_library("int answer(void) { return 42; }", "answer") is None
+    monkeypatch.delenv("TOLALLOC_JIT")
+    assert compile_library("this is not C", "broken") is None
+    assert os.listdir(tmp_path) == []

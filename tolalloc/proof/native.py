@@ -1,0 +1,350 @@
+"""The interval evaluation of :mod:`tolalloc.proof.intervals` in compiled C, for many boxes.
+
+The rules of the arithmetic that Jacobians of kinematic chains are made of (``+ - * /``,
+``neg``, ``sq``, ``twice``, ``sqrt``, ``inv``, ``fabs``, ``sin``, ``cos``) are written here
+once more in C, operation for operation as the numpy rules compute them (the same outward
+rounding, the same order of floating-point operations, compiled without contraction or
+reassociation), and a program's instructions are replayed over blocks of boxes in one call
+instead of a dozen numpy calls per instruction.  Only ``sin`` and ``cos`` call a library
+(C's instead of numpy's: both within a few ulps, which their 8-ulp widening covers), so
+every other enclosure is bit for bit the numpy one.
+
+A program with any other operation, and a call whose boxes share a fixed input (which the numpy
+evaluation takes as a scalar), keep the numpy evaluation.  The library is compiled once per
+process (:func:`tolalloc.compiled.compile_library`); without a C compiler, or with
+``TOLALLOC_JIT=0``, the numpy evaluation is used: the same enclosures, slower.
+"""
+
+from __future__ import annotations
+
+import ctypes
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..compiled import compile_library
+
+__all__ = ["NativeProgram", "native_program"]
+
+# Step codes, as in the C source.
+_IN, _OUT, _ASSIGN, _NEG, _SQ, _TWICE, _SQRT, _INV, _FABS, _SIN, _COS = range(11)
+_ADD, _SUB, _MUL, _DIV, _SCALE, _DIVC = range(11, 17)
+
+#: Boxes per block: the registers of one block stay in the caches.
+BLOCK = 64
+
+_SOURCE = r"""
+#include <math.h>
+#include <stdint.h>
+#include <stdlib.h>
+
+static const double MAXF = 1.7976931348623157e308;
+static const double EPS = 2.220446049250313e-16;
+static const double TINY = 1e-300;
+static const double PEAK_MARGIN = 1e-9;
+static const double TWO_PI = 6.283185307179586;
+static const double TWO_PI_DOWN = 6.2831853071795853;  /* nextafter(2 pi, -inf) */
+
+/* numpy's minimum / maximum propagate NaN: so do these. */
+static inline double np_min(double x, double y) {
+    if (x != x || y != y) return x + y;
+    return y < x ? y : x;
+}
+static inline double np_max(double x, double y) {
+    if (x != x || y != y) return x + y;
+    return y > x ? y : x;
+}
+
+/* fmin / fmax (a NaN argument gives the other), inline: the libm calls are slow. The sign
+   of a zero result may differ from the library's; every caller rounds or widens the result,
+   which gives the same number for either zero. */
+static inline double f_min(double x, double y) { return (y < x || x != x) ? y : x; }
+static inline double f_max(double x, double y) { return (y > x || x != x) ? y : x; }
+
+/* _widen_dn / _widen_up */
+static inline double dn(double x, double rel) {
+    double m = x > MAXF ? MAXF : x;
+    return m - (fabs(m) * rel + TINY);
+}
+static inline double up(double x, double rel) {
+    double m = x < -MAXF ? -MAXF : x;
+    return m + (fabs(m) * rel + TINY);
+}
+/* _round_rows on one (lower, upper) pair */
+static inline void round_rows(double *lo, double *hi) {
+    double l = *lo > MAXF ? MAXF : *lo;
+    double h = *hi < -MAXF ? -MAXF : *hi;
+    l = l - fabs(l) * EPS;
+    h = h + fabs(h) * EPS;
+    *lo = l - TINY;
+    *hi = h + TINY;
+}
+static inline int contains_peak(double al, double ah, double offset) {
+    double tl = (al - offset) / TWO_PI;
+    double th = (ah - offset) / TWO_PI;
+    tl = tl - PEAK_MARGIN * (1.0 + fabs(tl));
+    th = th + PEAK_MARGIN * (1.0 + fabs(th));
+    return floor(th) >= ceil(tl);
+}
+static inline void periodic(int is_sin, double al, double ah, double *lo, double *hi) {
+    double max_at = is_sin ? 0.5 * 3.141592653589793 : 0.0;
+    double min_at = is_sin ? -0.5 * 3.141592653589793 : 3.141592653589793;
+    int wide = !(ah - al < TWO_PI_DOWN);
+    int has_max = wide || contains_peak(al, ah, max_at);
+    int has_min = wide || contains_peak(al, ah, min_at);
+    double fl = is_sin ? sin(al) : cos(al);
+    double fh = is_sin ? sin(ah) : cos(ah);
+    *lo = has_min ? -1.0 : np_max(dn(f_min(fl, fh), 8.0 * EPS), -1.0);
+    *hi = has_max ? 1.0 : np_min(up(f_max(fl, fh), 8.0 * EPS), 1.0);
+}
+
+#define LOOP for (int64_t i = 0; i < nb; ++i)
+
+/* steps: (code, a, b, o) each; an operand < 0 is the immediate -1 - operand. */
+int tolalloc_run(int64_t n_box, int64_t n_in, int64_t n_out, int64_t n_reg, int64_t block,
+                 int64_t n_steps, const int32_t *steps, const double *imm_lo,
+                 const double *imm_hi, const double *in_lo, const double *in_hi,
+                 double *out_lo, double *out_hi) {
+    double *rl = malloc(sizeof(double) * (size_t)(n_reg + 2) * (size_t)block);
+    double *rh = malloc(sizeof(double) * (size_t)(n_reg + 2) * (size_t)block);
+    if (!rl || !rh) { free(rl); free(rh); return 1; }
+    /* two scratch registers for immediates broadcast to the block */
+    double *xl = rl + n_reg * block, *xh = rh + n_reg * block;
+    double *yl = xl + block, *yh = xh + block;
+    for (int64_t b0 = 0; b0 < n_box; b0 += block) {
+        int64_t nb = n_box - b0 < block ? n_box - b0 : block;
+        for (int64_t s = 0; s < n_steps; ++s) {
+            int32_t code = steps[4 * s], a = steps[4 * s + 1], b = steps[4 * s + 2];
+            int32_t o = steps[4 * s + 3];
+            double *restrict ol = rl + (int64_t)o * block, *restrict oh = rh + (int64_t)o * block;
+            if (code == 0) {  /* input column a into register o */
+                LOOP { ol[i] = in_lo[(b0 + i) * n_in + a]; oh[i] = in_hi[(b0 + i) * n_in + a]; }
+                continue;
+            }
+            const double *al, *ah, *bl = xl, *bh = xh;
+            if (a >= 0) { al = rl + (int64_t)a * block; ah = rh + (int64_t)a * block; }
+            else {
+                double l = imm_lo[-1 - a], h = imm_hi[-1 - a];
+                LOOP { xl[i] = l; xh[i] = h; }
+                al = xl; ah = xh;
+            }
+            if (code == 1) {  /* output: operand a into column o */
+                LOOP { out_lo[(b0 + i) * n_out + o] = al[i]; out_hi[(b0 + i) * n_out + o] = ah[i]; }
+                continue;
+            }
+            double c = 0.0;
+            if (code >= 11) {
+                if (b >= 0) { bl = rl + (int64_t)b * block; bh = rh + (int64_t)b * block; }
+                else {
+                    double l = imm_lo[-1 - b], h = imm_hi[-1 - b];
+                    c = l;
+                    LOOP { yl[i] = l; yh[i] = h; }
+                    bl = yl; bh = yh;
+                }
+            }
+            switch (code) {
+            case 2: LOOP { double l = al[i], h = ah[i]; ol[i] = l; oh[i] = h; } break;
+            case 3: LOOP { double l = al[i], h = ah[i]; ol[i] = -h; oh[i] = -l; } break;
+            case 4: LOOP {                                                  /* sq */
+                double l = al[i], h = ah[i], aal = fabs(l), aah = fabs(h);
+                double ml = (l <= 0 && h >= 0) ? 0.0 : np_min(aal, aah), mh = np_max(aal, aah);
+                ol[i] = np_max(dn(ml * ml, EPS), 0.0); oh[i] = up(mh * mh, EPS);
+            } break;
+            case 5: LOOP { double l = al[i], h = ah[i];                     /* twice */
+                ol[i] = dn(2.0 * l, EPS); oh[i] = up(2.0 * h, EPS); } break;
+            case 6: LOOP {                                                  /* sqrt */
+                double l = al[i], h = ah[i];
+                double L = np_max(dn(sqrt(np_max(l, 0.0)), EPS), 0.0);
+                double H = up(sqrt(np_max(h, 0.0)), EPS);
+                ol[i] = h < 0 ? -INFINITY : L; oh[i] = h < 0 ? INFINITY : H;
+            } break;
+            case 7: LOOP {                                                  /* inv */
+                double l = al[i], h = ah[i];
+                int zero = l <= 0 && h >= 0;
+                ol[i] = zero ? -INFINITY : dn(1.0 / h, EPS);
+                oh[i] = zero ? INFINITY : up(1.0 / l, EPS);
+            } break;
+            case 8: LOOP {                                                  /* fabs */
+                double l = al[i], h = ah[i], aal = fabs(l), aah = fabs(h);
+                ol[i] = (l <= 0 && h >= 0) ? 0.0 : np_min(aal, aah); oh[i] = np_max(aal, aah);
+            } break;
+            case 9: LOOP { double L, H; periodic(1, al[i], ah[i], &L, &H); ol[i] = L; oh[i] = H; }
+                break;
+            case 10: LOOP { double L, H; periodic(0, al[i], ah[i], &L, &H); ol[i] = L; oh[i] = H; }
+                break;
+            case 11: LOOP {                                                 /* add */
+                double L = al[i] + bl[i], H = ah[i] + bh[i];
+                round_rows(&L, &H); ol[i] = L; oh[i] = H;
+            } break;
+            case 12: LOOP {                                                 /* sub */
+                double L = al[i] - bh[i], H = ah[i] - bl[i];
+                round_rows(&L, &H); ol[i] = L; oh[i] = H;
+            } break;
+            case 13: LOOP {                                                 /* mul */
+                double l = al[i], h = ah[i], pl = bl[i], ph = bh[i];
+                double p1 = l * pl, p2 = l * ph, p3 = h * pl, p4 = h * ph;
+                double L = f_min(f_min(p1, p2), f_min(p3, p4));
+                double H = f_max(f_max(p1, p2), f_max(p3, p4));
+                round_rows(&L, &H);
+                ol[i] = L != L ? -INFINITY : L; oh[i] = H != H ? INFINITY : H;
+            } break;
+            case 14: LOOP {                                                 /* div */
+                double l = al[i], h = ah[i], pl = bl[i], ph = bh[i];
+                double q1 = l / pl, q2 = l / ph, q3 = h / pl, q4 = h / ph;
+                double lo = f_min(f_min(q1, q2), f_min(q3, q4));
+                double hi = f_max(f_max(q1, q2), f_max(q3, q4));
+                int zero = pl <= 0 && ph >= 0;
+                double L = zero ? -INFINITY : dn(lo, EPS), H = zero ? INFINITY : up(hi, EPS);
+                ol[i] = L != L ? -INFINITY : L; oh[i] = H != H ? INFINITY : H;
+            } break;
+            case 15:                                                        /* scale */
+                if (c == 0.0) { LOOP { ol[i] = 0.0; oh[i] = 0.0; } }
+                else if (c < 0) LOOP {
+                    double L = ah[i] * c, H = al[i] * c;
+                    round_rows(&L, &H); ol[i] = L; oh[i] = H;
+                } else LOOP {
+                    double L = al[i] * c, H = ah[i] * c;
+                    round_rows(&L, &H); ol[i] = L; oh[i] = H;
+                }
+                break;
+            default:                                                        /* divc */
+                if (c < 0) LOOP {
+                    double l = al[i], h = ah[i];
+                    ol[i] = dn(h / c, EPS); oh[i] = up(l / c, EPS);
+                } else LOOP {
+                    double l = al[i], h = ah[i];
+                    ol[i] = dn(l / c, EPS); oh[i] = up(h / c, EPS);
+                }
+                break;
+            }
+        }
+    }
+    free(rl); free(rh);
+    return 0;
+}
+"""
+
+_LIBRARY: list[Any] = []  # [the loaded library, or None when it cannot be compiled]
+
+
+def _library() -> Any:
+    """The compiled kernel (once per process), or None."""
+    if not _LIBRARY:
+        library = compile_library(_SOURCE, "tolalloc_intervals")
+        if library is not None:
+            function = library.tolalloc_run
+            function.restype = ctypes.c_int
+            function.argtypes = [ctypes.c_int64] * 6 + [ctypes.c_void_p] * 7
+        _LIBRARY.append(library)
+    return _LIBRARY[0]
+
+
+class NativeProgram:
+    """A program of :class:`~tolalloc.proof.intervals.IntervalFunction` as compiled steps.
+
+    Built by :func:`native_program`; call it with boxes ``(N, n)`` whose input columns all
+    vary (none fixed across the boxes).
+    """
+
+    def __init__(self, steps: NDArray[np.int32], immediates: Sequence[tuple[float, float]],
+                 n_in: int, n_out: int, n_registers: int) -> None:
+        self.steps = np.ascontiguousarray(steps, dtype=np.int32)
+        self.imm_lo = np.array([p[0] for p in immediates] or [0.0], dtype=np.float64)
+        self.imm_hi = np.array([p[1] for p in immediates] or [0.0], dtype=np.float64)
+        self.n_in, self.n_out, self.n_registers = n_in, n_out, n_registers
+
+    def __call__(self, lo_in: NDArray, hi_in: NDArray, out_lo: NDArray,
+                 out_hi: NDArray) -> None:
+        """Evaluate the boxes ``(N, n)`` into ``out_lo``, ``out_hi`` ``(N, m)`` (C order)."""
+        lo_in = np.ascontiguousarray(lo_in, dtype=np.float64)
+        hi_in = np.ascontiguousarray(hi_in, dtype=np.float64)
+        assert out_lo.flags.c_contiguous and out_hi.flags.c_contiguous
+        status = _library().tolalloc_run(
+            lo_in.shape[0], self.n_in, self.n_out, self.n_registers, BLOCK,
+            self.steps.shape[0], self.steps.ctypes.data, self.imm_lo.ctypes.data,
+            self.imm_hi.ctypes.data, lo_in.ctypes.data, hi_in.ctypes.data,
+            out_lo.ctypes.data, out_hi.ctypes.data)
+        if status:
+            raise MemoryError("no memory for the interval registers")
+
+
+def native_program(program: Sequence[tuple[int, Any, int, int, int, Any]],
+                   rules: dict[Any, int], kinds: tuple[int, int, int, int, int],
+                   n_in: int, n_out: int, n_registers: int) -> NativeProgram | None:
+    """The compiled form of an interval program, or None (an operation without a C rule, or
+    no compiler).
+
+    Parameters
+    ----------
+    program
+        ``(kind, rule, a, b, o, jump)`` steps of an ``IntervalFunction``.
+    rules
+        The numpy rule of each C step code (``{_add: ..., ...}`` from the caller's table).
+    kinds
+        The caller's step kinds ``(input, const, output, unary, binary)``.
+    n_in, n_out, n_registers
+        Input and output entries, work registers.
+    """
+    if any(jump is not None for *_, jump in program):
+        return None
+    if not all(rule in rules for kind, rule, *_ in program if kind in kinds[3:]):
+        return None
+    if _library() is None:
+        return None
+    steps, immediates = _steps(program, rules, kinds)
+    return NativeProgram(steps, immediates, n_in, n_out, n_registers)
+
+
+def _steps(program: Sequence[tuple[int, Any, int, int, int, Any]], rules: dict[Any, int],
+           kinds: tuple[int, int, int, int, int]
+           ) -> tuple[NDArray[np.int32], list[tuple[float, float]]]:
+    """The C steps, with the instructions on scalars alone evaluated here by the numpy rules
+    (as the one-by-one evaluation does) and their results passed as immediates."""
+    k_input, k_const, k_output, k_unary, _ = kinds
+    scalar: dict[int, tuple[Any, Any]] = {}  # register -> its scalar pair, while it holds one
+    immediates: list[tuple[float, float]] = []
+    steps: list[tuple[int, int, int, int]] = []
+
+    def operand(register: int) -> int:
+        if register in scalar:
+            immediates.append((float(scalar[register][0]), float(scalar[register][1])))
+            return -len(immediates)
+        return register
+
+    def is_point(register: int) -> bool:
+        return register in scalar and bool(scalar[register][0] == scalar[register][1])
+
+    with np.errstate(all="ignore"):
+        for kind, rule, a, b, o, _ in program:
+            if kind == k_output:
+                steps.append((_OUT, operand(a), 0, b))
+                continue
+            if kind == k_input:
+                scalar.pop(o, None)
+                steps.append((_IN, a, 0, o))
+                continue
+            if kind == k_const:
+                scalar[o] = rule
+                continue
+            args = (a,) if kind == k_unary else (a, b)
+            if all(x in scalar for x in args):
+                pair = rule(*[e for x in args for e in scalar[x]])
+                scalar[o] = (np.float64(pair[0]), np.float64(pair[1]))
+                continue
+            code = rules[rule]
+            if code == _MUL and is_point(b):
+                step = (_SCALE, operand(a), operand(b), o)
+            elif code == _MUL and is_point(a):
+                step = (_SCALE, operand(b), operand(a), o)
+            elif code == _DIV and is_point(b) and float(scalar[b][0]) != 0.0:
+                step = (_DIVC, operand(a), operand(b), o)
+            elif kind == k_unary:
+                step = (code, operand(a), 0, o)
+            else:
+                step = (code, operand(a), operand(b), o)
+            steps.append(step)
+            scalar.pop(o, None)
+    return np.array(steps, dtype=np.int32).reshape(-1, 4), immediates
+
