@@ -199,7 +199,8 @@ class JacobianEnclosure:
         gradient = ca.jacobian(entries, q)
         # Common subexpressions merged (ca.cse): the same intervals from fewer instructions
         # (an interval is a function of its node's expression, however often it is used).
-        self._jacobian = IntervalFunction(ca.Function("jacobian_entries", [q], [ca.cse(entries)]))
+        self._entries = (q, entries)
+        self._natural: IntervalFunction | None = None  # made at its first use
         self._combined = IntervalFunction(ca.Function(
             "jacobian_and_gradient", [q], [ca.cse(ca.vertcat(entries, ca.vec(gradient)))]))
         self.second_order = bool(second_order)
@@ -210,6 +211,18 @@ class JacobianEnclosure:
             self._taylor = IntervalFunction(ca.Function(
                 "jacobian_gradient_hessian", [q],
                 [ca.cse(ca.vertcat(entries, ca.vec(gradient), *hessian))]))
+
+    def _jacobian(self, lower: FloatArray, upper: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """The natural enclosure of ``vec(J)`` over boxes, ``(N, R n)`` each."""
+        if self._natural is None:
+            import casadi as ca
+
+            from .intervals import IntervalFunction
+
+            q, entries = self._entries
+            self._natural = IntervalFunction(ca.Function("jacobian_entries", [q],
+                                                         [ca.cse(entries)]))
+        return self._natural(lower, upper)
 
     def _split(self, flat: FloatArray) -> FloatArray:
         """``vec(J)`` rows ``(N, R n)`` as ``(N, R, n)``."""

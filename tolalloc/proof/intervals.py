@@ -924,9 +924,11 @@ class IntervalFunction:
     def _run_native(self, lo_in: NDArray, hi_in: NDArray, out_lo: NDArray,
                     out_hi: NDArray) -> bool:
         """Evaluate by the compiled rules (:mod:`tolalloc.proof.native`) where they give the
-        numbers the automatic choice of :meth:`_evaluate` would (a program without jumps or
-        other rules; not for the many boxes with a fixed input column that the one-by-one
-        evaluation takes as a scalar). Whether it did."""
+        one-by-one evaluation's numbers with every input an array (a program without jumps
+        or other rules; not for the many boxes with a fixed input column that the one-by-one
+        evaluation takes as a scalar). For few boxes these replace the grouped evaluation's,
+        which differ only for a product with an exact zero constant: ``[0, 0]`` here, the
+        rounded ``[-1e-300, 1e-300]`` there (both sound). Whether it did."""
         if self._native is _UNSET:
             from .native import native_program
 

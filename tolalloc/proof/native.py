@@ -118,7 +118,9 @@ int tolalloc_run(int64_t n_box, int64_t n_in, int64_t n_out, int64_t n_reg, int6
         for (int64_t s = 0; s < n_steps; ++s) {
             int32_t code = steps[4 * s], a = steps[4 * s + 1], b = steps[4 * s + 2];
             int32_t o = steps[4 * s + 3];
-            double *restrict ol = rl + (int64_t)o * block, *restrict oh = rh + (int64_t)o * block;
+            /* no restrict: a result often overwrites its own argument's register */
+            double *ol = rl, *oh = rh;
+            if (code != 1) { ol = rl + (int64_t)o * block; oh = rh + (int64_t)o * block; }
             if (code == 0) {  /* input column a into register o */
                 LOOP { ol[i] = in_lo[(b0 + i) * n_in + a]; oh[i] = in_hi[(b0 + i) * n_in + a]; }
                 continue;
