@@ -11,9 +11,10 @@ from __future__ import annotations
 import math
 
 import pytest
-from hypothesis import given
+from hypothesis import assume, given
 from hypothesis import strategies as st
 
+from tolalloc.caps import MAX_MAGNITUDE
 from tolalloc.errors import ProblemError
 from tolalloc.expressions import Affine, parse_affine
 from tolalloc.units import ANGLE_UNITS, LENGTH_UNITS, Quantity, Units
@@ -363,6 +364,11 @@ def _expressions(draw: st.DrawFn, kind: str, depth: int = 0) -> tuple[str, int, 
     return f"({child[0]})", 4, child[2]
 
 
+#: Magnitudes well inside the model's largest (tolalloc.caps.MAX_MAGNITUDE, 1e12 mm or rad)
+#: in any unit of a file: beyond it values are rejected, not evaluated.
+REPRESENTABLE = MAX_MAGNITUDE / 1e4
+
+
 @st.composite
 def _cases(draw: st.DrawFn):
     kind = draw(st.sampled_from(["length", "angle"]))
@@ -385,6 +391,7 @@ def test_random_affine_expressions(case) -> None:
     kind, (text, _, evaluate), values, units = case
     affine = parse_affine(text, key="chains.random")
     expected, magnitude = evaluate(values, units)
+    assume(magnitude < REPRESENTABLE)
     got = affine.evaluate(values, kind, units)
     assert math.isclose(got, expected, rel_tol=0.0, abs_tol=1e-12 * magnitude + 1e-300), (
         text,
@@ -405,11 +412,14 @@ def test_random_affine_coefficients(case) -> None:
     affine = parse_affine(text)
     zero = dict.fromkeys(NAMES, 0.0)
     constant, magnitude = evaluate(zero, units)
+    # Values beyond the model's largest magnitude are rejected, as their own tests check.
+    assume(magnitude < REPRESENTABLE)
     assert math.isclose(
         affine.constant(kind, units), constant, rel_tol=0.0, abs_tol=1e-12 * magnitude + 1e-300
     )
     for name in NAMES:
         at_unit, magnitude_unit = evaluate({**zero, name: 1.0}, units)
+        assume(magnitude_unit < REPRESENTABLE)
         tolerance = 1e-12 * (magnitude + magnitude_unit) + 1e-300
         assert math.isclose(
             affine.coefficient(name), at_unit - constant, rel_tol=0.0, abs_tol=tolerance
