@@ -11,6 +11,8 @@ casadi's values.
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 import tempfile
 from pathlib import Path
 
@@ -165,3 +167,39 @@ def test_compiling_is_switched_off_and_leaves_no_files(monkeypatch: pytest.Monke
     monkeypatch.delenv("TOLALLOC_JIT")
     assert compile_library("this is not C", "broken") is None
     assert os.listdir(tmp_path) == []
+
+
+def test_a_background_compilation_cleans_up_whether_or_not_it_is_awaited(tmp_path) -> None:
+    """The library is loaded and its directory removed by the compilation's own thread; a
+    process that exits while the compiler runs stops it and leaves nothing (run as a child
+    with a private TMPDIR)."""
+    script = (
+        "import sys, time\n"
+        "from tolalloc.compiled import start_library\n"
+        "pending = start_library('int answer(void) { return 42; }', 'answer')\n"
+        "if sys.argv[1] == 'wait':\n"
+        "    deadline = time.monotonic() + 60\n"
+        "    while pending._ready.is_set() is False and time.monotonic() < deadline:\n"
+        "        time.sleep(0.01)\n"
+        "    assert pending.result().answer() == 42\n")
+    for how in ("wait", "exit at once"):
+        done = subprocess.run([sys.executable, "-c", script, how], capture_output=True,
+                              text=True, timeout=120,
+                              env={**os.environ, "TMPDIR": str(tmp_path)})
+        assert done.returncode == 0, done.stderr
+        assert os.listdir(tmp_path) == []
+
+
+def test_only_the_main_process_compiles_ahead(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A worker process (which may be stopped without its exit handlers) compiles when its
+    first proof needs the kernel, not ahead."""
+    import multiprocessing
+
+    monkeypatch.setattr(native, "_LIBRARY", [])
+    monkeypatch.setattr(native, "_PENDING", {})
+    monkeypatch.setattr(multiprocessing, "parent_process", lambda: object())
+    native.start_compiling()
+    assert native._PENDING == {}
+    native.start_compiling(background=False)
+    pending = native._PENDING[os.getpid()]
+    assert pending is not None and pending.result() is not None

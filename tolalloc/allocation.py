@@ -26,7 +26,7 @@ from .analysis import (
     proof_dict,
     prove,
 )
-from .certification import converged
+from .certification import converged, prepare_proofs
 from .closure import NOT_PROVEN
 from .errormodel import Component, ErrorModel, WorkspaceBox, error_model
 from .errors import InfeasibleError, ProblemError
@@ -552,6 +552,8 @@ def allocate(
     proof_margin = check_proof_margin(proof_margin)
     clock = time.perf_counter()
     model = model or error_model(problem)
+    if certify and model.closure is None:
+        prepare_proofs()  # compiled while the exchange runs
     box = WorkspaceBox.of(problem)
     seconds = {"model": time.perf_counter() - clock}
     targets = [Target(model.component(r.output, r.component), r.method)

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .certification import ProofLine, ProvenLine, certify
+from .certification import ProofLine, ProvenLine, certify, prepare_proofs
 from .closure import (
     ANGLE_TOLERANCE,
     LENGTH_TOLERANCE,
@@ -422,6 +422,8 @@ def analyze(
         One line per component (and per further requirement), internal units.
     """
     model = model or error_model(problem)
+    if certify and model.closure is None:
+        prepare_proofs()  # compiled while the workspace is searched
     box = WorkspaceBox.of(problem)
     tolerances = baseline_tolerances(problem) if tolerances is None else np.asarray(tolerances)
     lines = analysis_targets(problem, model)

@@ -54,6 +54,7 @@ from .proof import (
     vector_worst_case_bounds_centred,
     with_parts,
 )
+from .proof.native import start_compiling
 from .proof.reach import RotationStage, rotation_error_bounds
 from .serial import invariant_motion, rotation_component, rotation_stages
 
@@ -72,6 +73,7 @@ __all__ = [
     "certify",
     "converged",
     "forget_proofs",
+    "prepare_proofs",
     "proof_cache",
 ]
 
@@ -418,6 +420,13 @@ class Cover:
                       other.fresh_boxes)
 
 
+
+
+def prepare_proofs() -> None:
+    """Start, in the background, what this process's first proof needs and can have made
+    beforehand: the compiled interval rules (:func:`tolalloc.proof.native.start_compiling`),
+    so that compiling them overlaps the search and the allocation."""
+    start_compiling()
 
 
 def proven_dependencies(model: ErrorModel, box: WorkspaceBox, function: Any) -> tuple[int, ...]:

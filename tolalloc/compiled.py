@@ -14,7 +14,15 @@ import shutil
 import tempfile
 from typing import Any
 
-__all__ = ["CHUNK", "MappedFunction", "compile_function", "compile_library", "jit_enabled"]
+__all__ = [
+    "CHUNK",
+    "MappedFunction",
+    "PendingLibrary",
+    "compile_function",
+    "compile_library",
+    "jit_enabled",
+    "start_library",
+]
 
 
 def jit_enabled() -> bool:
@@ -138,14 +146,88 @@ class MappedFunction:
         return outs
 
 
-def compile_library(source: str, name: str) -> Any:
-    """A C source compiled to a shared library and loaded (``ctypes.CDLL``), or None when
-    compiling is off (:func:`jit_enabled`) or fails.
 
-    Compiled without contraction of multiplications and additions into fused operations and
-    without fast-math, so that every floating-point operation rounds as the source says; the
-    files are made in a private temporary directory that is removed once the library is
-    loaded.
+class PendingLibrary:
+    """A C source being compiled to a shared library in the background: a compiler process
+    runs while Python goes on, and a thread loads the library as soon as it is made.
+
+    The files are made in a private temporary directory, which the thread removes once the
+    library is loaded (or the compiler failed), whether or not anyone asks for the library; at
+    exit, a compiler still running is stopped and the directory removed. Compiled without
+    contraction of multiplications and additions into fused operations and without
+    fast-math, so that every floating-point operation rounds as the source says. Made by
+    :func:`start_library`; :meth:`result` waits for it.
+    """
+
+    def __init__(self, source: str, name: str, compiler: str) -> None:
+        import atexit
+        import subprocess
+        import threading
+
+        self.owner = os.getpid()  # a forked child has neither the compiler nor the thread
+        self.directory = tempfile.mkdtemp(prefix="tolalloc-jit-")
+        self._library: Any = None
+        self._ready = threading.Event()
+        self._lock = threading.Lock()
+        c_file = os.path.join(self.directory, f"{name}.c")
+        library_path = os.path.join(self.directory, f"{name}.so")
+        with open(c_file, "w", encoding="ascii") as stream:
+            stream.write(source)
+        try:
+            # The compiler's own temporary files go to the private directory too, and it runs
+            # in a session of its own, so that stopping it stops its subprocesses.
+            self._process: Any = subprocess.Popen(
+                [compiler, "-O2", "-pipe", "-shared", "-fPIC", "-ffp-contract=off",
+                 "-fno-fast-math", "-fno-math-errno", "-o", library_path, c_file, "-lm"],
+                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL, env={**os.environ, "TMPDIR": self.directory},
+                start_new_session=True)
+        except OSError:
+            self._process = None
+            self._remove()
+            return
+        atexit.register(self._at_exit)
+        threading.Thread(target=self._load, args=(library_path,), daemon=True).start()
+
+    def result(self) -> Any:
+        """The loaded library (``ctypes.CDLL``), or None when compiling failed."""
+        if os.getpid() != self.owner:
+            return None
+        self._ready.wait(timeout=180)
+        return self._library
+
+    def _load(self, library_path: str) -> None:
+        import ctypes
+
+        try:
+            if self._process.wait(timeout=120) == 0:
+                self._library = ctypes.CDLL(library_path)
+        except Exception:  # a failed or stopped compiler: no library, the numpy rules serve
+            self._library = None
+        finally:
+            self._remove()
+
+    def _remove(self) -> None:
+        with self._lock:
+            shutil.rmtree(self.directory, ignore_errors=True)
+        self._ready.set()
+
+    def _at_exit(self) -> None:
+        if os.getpid() == self.owner and not self._ready.is_set():
+            if self._process.poll() is None:
+                import signal
+
+                try:
+                    os.killpg(self._process.pid, signal.SIGKILL)
+                except OSError:  # already gone
+                    pass
+            self._ready.wait(timeout=10)
+            self._remove()
+
+
+def start_library(source: str, name: str) -> PendingLibrary | None:
+    """Start compiling a C source to a shared library in the background, or None when
+    compiling is off (:func:`jit_enabled`).
 
     Parameters
     ----------
@@ -156,26 +238,22 @@ def compile_library(source: str, name: str) -> Any:
     """
     if not jit_enabled():
         return None
-    import ctypes
-    import subprocess
-
     compiler = shutil.which(os.environ.get("CC", "gcc")) or shutil.which("cc")
     if compiler is None:
         return None
-    directory = tempfile.mkdtemp(prefix="tolalloc-jit-")
-    try:
-        c_file = os.path.join(directory, f"{name}.c")
-        library = os.path.join(directory, f"{name}.so")
-        with open(c_file, "w", encoding="ascii") as stream:
-            stream.write(source)
-        done = subprocess.run(
-            [compiler, "-O2", "-shared", "-fPIC", "-ffp-contract=off", "-fno-fast-math",
-             "-fno-math-errno", "-o", library, c_file, "-lm"],
-            capture_output=True, timeout=120, check=False)
-        if done.returncode != 0:
-            return None
-        return ctypes.CDLL(library)
-    except (OSError, subprocess.SubprocessError):
-        return None
-    finally:
-        shutil.rmtree(directory, ignore_errors=True)
+    return PendingLibrary(source, name, compiler)
+
+
+def compile_library(source: str, name: str) -> Any:
+    """A C source compiled to a shared library and loaded (``ctypes.CDLL``), or None when
+    compiling is off (:func:`jit_enabled`) or fails (see :class:`PendingLibrary`).
+
+    Parameters
+    ----------
+    source
+        The C source.
+    name
+        The library's file name (without extension).
+    """
+    pending = start_library(source, name)
+    return None if pending is None else pending.result()

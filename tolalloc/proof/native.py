@@ -11,22 +11,24 @@ every other enclosure is bit for bit the numpy one.
 
 A program with any other operation, and a call whose boxes share a fixed input (which the numpy
 evaluation takes as a scalar), keep the numpy evaluation.  The library is compiled once per
-process (:func:`tolalloc.compiled.compile_library`); without a C compiler, or with
-``TOLALLOC_JIT=0``, the numpy evaluation is used: the same enclosures, slower.
+process (:func:`tolalloc.compiled.start_library`; :func:`start_compiling` starts it early, in
+the background, so that it overlaps the work before the first proof); without a C compiler, or
+with ``TOLALLOC_JIT=0``, the numpy evaluation is used: the same enclosures, slower.
 """
 
 from __future__ import annotations
 
 import ctypes
+import os
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from ..compiled import compile_library
+from ..compiled import PendingLibrary, start_library
 
-__all__ = ["NativeProgram", "native_program"]
+__all__ = ["NativeProgram", "native_program", "start_compiling"]
 
 # Step codes, as in the C source.
 _IN, _OUT, _ASSIGN, _NEG, _SQ, _TWICE, _SQRT, _INV, _FABS, _SIN, _COS = range(11)
@@ -229,12 +231,31 @@ int tolalloc_run(int64_t n_box, int64_t n_in, int64_t n_out, int64_t n_reg, int6
 """
 
 _LIBRARY: list[Any] = []  # [the loaded library, or None when it cannot be compiled]
+_PENDING: dict[int, PendingLibrary | None] = {}  # process id -> its compilation, once started
+
+
+def start_compiling(background: bool = True) -> None:
+    """Start compiling the kernel in the background, so that it is ready when the first proof
+    needs it (nothing when it is compiled, being compiled, or compiling is off).
+
+    Only the main process compiles ahead: a worker process may be stopped without running its
+    exit handlers, which would leave the compiler's directory behind, so a worker compiles
+    when its first proof needs the kernel (``background=False``: now, in any process)."""
+    import multiprocessing
+
+    if _LIBRARY or os.getpid() in _PENDING:
+        return
+    if background and multiprocessing.parent_process() is not None:
+        return
+    _PENDING[os.getpid()] = start_library(_SOURCE, "tolalloc_intervals")
 
 
 def _library() -> Any:
     """The compiled kernel (once per process), or None."""
-    if not _LIBRARY:
-        library = compile_library(_SOURCE, "tolalloc_intervals")
+    if not _LIBRARY:  # a loaded library stays valid in forked children too
+        start_compiling(background=False)
+        pending = _PENDING[os.getpid()]
+        library = None if pending is None else pending.result()
         if library is not None:
             function = library.tolalloc_run
             function.restype = ctypes.c_int
