@@ -203,3 +203,14 @@ def test_only_the_main_process_compiles_ahead(monkeypatch: pytest.MonkeyPatch) -
     native.start_compiling(background=False)
     pending = native._PENDING[os.getpid()]
     assert pending is not None and pending.result() is not None
+
+
+def test_options_the_compiler_rejects_give_way_to_portable_ones(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    from tolalloc import compiled
+
+    source = "int answer(void) { return 42; }"
+    monkeypatch.setattr(compiled, "C_OPTIONS", (("-fno-such-option-here",), ("-O2",)))
+    assert compiled.compile_library(source, "answer").answer() == 42
+    monkeypatch.setattr(compiled, "C_OPTIONS", (("-fno-such-option-here",),))
+    assert compiled.compile_library(source, "answer") is None

@@ -16,6 +16,7 @@ from typing import Any
 
 __all__ = [
     "CHUNK",
+    "C_OPTIONS",
     "MappedFunction",
     "PendingLibrary",
     "compile_function",
@@ -147,21 +148,31 @@ class MappedFunction:
 
 
 
+#: Compiler options, tried in turn: optimised for this processor (its vector instructions;
+#: the compiled code runs only here), then portable. Never contraction of multiplications and
+#: additions into fused operations, nor fast-math: every floating-point operation rounds as
+#: the source says.
+C_OPTIONS = (
+    ("-O3", "-march=native"),
+    ("-O2",),
+)
+_C_COMMON = ("-pipe", "-shared", "-fPIC", "-ffp-contract=off", "-fno-fast-math",
+             "-fno-math-errno")
+
+
 class PendingLibrary:
     """A C source being compiled to a shared library in the background: a compiler process
-    runs while Python goes on, and a thread loads the library as soon as it is made.
+    runs while Python goes on, and a thread loads the library as soon as it is made (trying
+    the portable options of :data:`C_OPTIONS` when the first fail).
 
     The files are made in a private temporary directory, which the thread removes once the
     library is loaded (or the compiler failed), whether or not anyone asks for the library; at
-    exit, a compiler still running is stopped and the directory removed. Compiled without
-    contraction of multiplications and additions into fused operations and without
-    fast-math, so that every floating-point operation rounds as the source says. Made by
+    exit, a compiler still running is stopped and the directory removed. Made by
     :func:`start_library`; :meth:`result` waits for it.
     """
 
     def __init__(self, source: str, name: str, compiler: str) -> None:
         import atexit
-        import subprocess
         import threading
 
         self.owner = os.getpid()  # a forked child has neither the compiler nor the thread
@@ -169,21 +180,15 @@ class PendingLibrary:
         self._library: Any = None
         self._ready = threading.Event()
         self._lock = threading.Lock()
+        self._stopped = False
         c_file = os.path.join(self.directory, f"{name}.c")
         library_path = os.path.join(self.directory, f"{name}.so")
         with open(c_file, "w", encoding="ascii") as stream:
             stream.write(source)
-        try:
-            # The compiler's own temporary files go to the private directory too, and it runs
-            # in a session of its own, so that stopping it stops its subprocesses.
-            self._process: Any = subprocess.Popen(
-                [compiler, "-O2", "-pipe", "-shared", "-fPIC", "-ffp-contract=off",
-                 "-fno-fast-math", "-fno-math-errno", "-o", library_path, c_file, "-lm"],
-                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                stderr=subprocess.DEVNULL, env={**os.environ, "TMPDIR": self.directory},
-                start_new_session=True)
-        except OSError:
-            self._process = None
+        self._commands = [[compiler, *options, *_C_COMMON, "-o", library_path, c_file, "-lm"]
+                          for options in C_OPTIONS]
+        self._process: Any = None
+        if not self._start(self._commands[0]):
             self._remove()
             return
         atexit.register(self._at_exit)
@@ -193,16 +198,37 @@ class PendingLibrary:
         """The loaded library (``ctypes.CDLL``), or None when compiling failed."""
         if os.getpid() != self.owner:
             return None
-        self._ready.wait(timeout=180)
+        self._ready.wait(timeout=300)
         return self._library
+
+    def _start(self, command: list[str]) -> bool:
+        """Run one compiler command; whether it started. Its own temporary files go to the
+        private directory too, and it runs in a session of its own, so that stopping it
+        stops its subprocesses."""
+        import subprocess
+
+        with self._lock:
+            if self._stopped:
+                return False
+            try:
+                self._process = subprocess.Popen(
+                    command, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                    stderr=subprocess.DEVNULL, env={**os.environ, "TMPDIR": self.directory},
+                    start_new_session=True)
+            except OSError:
+                return False
+        return True
 
     def _load(self, library_path: str) -> None:
         import ctypes
 
         try:
-            if self._process.wait(timeout=120) == 0:
+            for k, command in enumerate(self._commands):
+                if (k and not self._start(command)) or self._process.wait(timeout=120) != 0:
+                    continue
                 self._library = ctypes.CDLL(library_path)
-        except Exception:  # a failed or stopped compiler: no library, the numpy rules serve
+                break
+        except Exception:  # a stopped or hung compiler: no library, the numpy rules serve
             self._library = None
         finally:
             self._remove()
@@ -213,16 +239,19 @@ class PendingLibrary:
         self._ready.set()
 
     def _at_exit(self) -> None:
-        if os.getpid() == self.owner and not self._ready.is_set():
-            if self._process.poll() is None:
-                import signal
+        if os.getpid() != self.owner or self._ready.is_set():
+            return
+        import signal
 
+        with self._lock:
+            self._stopped = True
+            if self._process is not None and self._process.poll() is None:
                 try:
                     os.killpg(self._process.pid, signal.SIGKILL)
                 except OSError:  # already gone
                     pass
-            self._ready.wait(timeout=10)
-            self._remove()
+        self._ready.wait(timeout=10)
+        self._remove()
 
 
 def start_library(source: str, name: str) -> PendingLibrary | None:

@@ -34,6 +34,7 @@ from .directions import (
     planar_frames,
 )
 from .enclosures import CentredEnclosure, _centred_parts
+from .native import centred_support
 from .rounding import _EPS, _TINY, FloatArray, _mid_rad, _up_sum
 
 __all__ = [
@@ -505,8 +506,12 @@ class _CentredSupport:
         self.gm_flat = gm.transpose(0, 2, 1, 3).reshape(r.shape[0], n, 3 * d)
         # rounding of w . sum_j t_j s_j g_j: at most gamma_(n+3) sum_j t_j |g_j|_1 per variable
         self.v_err = (n + 6) * _EPS * np.einsum("bcjd,j,bd->b", np.abs(gm), tu, r)
+        self._contiguous: tuple[FloatArray, ...] | None = None
 
     def __call__(self, directions: FloatArray, boxes: NDArray[np.intp]) -> FloatArray:
+        compiled = centred_support(directions, boxes, self._parts(), self.tu)
+        if compiled is not None:
+            return compiled
         k = directions.shape[1]
         out = np.empty((boxes.size, k))
         chunk = max(1, _CHUNK_ELEMENTS // (k * max(self.n, 3 * self.d)))
@@ -515,6 +520,14 @@ class _CentredSupport:
             w = directions if directions.shape[0] == 1 else directions[sl]  # (1|B, K, 3)
             out[sl] = self._chunk(w, boxes[sl], k)
         return out
+
+    def _parts(self) -> tuple[FloatArray, ...]:
+        """The direction-independent parts, C contiguous, for the compiled kernel (once)."""
+        if self._contiguous is None:
+            self._contiguous = tuple(np.ascontiguousarray(x, dtype=np.float64) for x in (
+                self.a, self.e, self.threshold_base, self.e_t, self.const, self.reach_t,
+                self.gm_flat, self.r, self.v_err))
+        return self._contiguous
 
     def _chunk(self, w: FloatArray, b: NDArray[np.intp], k: int) -> FloatArray:
         tu, n, d, r = self.tu, self.n, self.d, self.r

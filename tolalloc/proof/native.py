@@ -1,4 +1,5 @@
-"""The interval evaluation of :mod:`tolalloc.proof.intervals` in compiled C, for many boxes.
+"""The interval evaluation of :mod:`tolalloc.proof.intervals` in compiled C, for many boxes, and
+the centred support bounds of :mod:`tolalloc.proof.bounds`.
 
 The rules of the arithmetic that Jacobians of kinematic chains are made of (``+ - * /``,
 ``neg``, ``sq``, ``twice``, ``sqrt``, ``inv``, ``fabs``, ``sin``, ``cos``) are written here
@@ -28,7 +29,7 @@ from numpy.typing import NDArray
 
 from ..compiled import PendingLibrary, start_library
 
-__all__ = ["NativeProgram", "native_program", "start_compiling"]
+__all__ = ["NativeProgram", "centred_support", "native_program", "start_compiling"]
 
 # Step codes, as in the C source.
 _IN, _OUT, _ASSIGN, _NEG, _SQ, _TWICE, _SQRT, _INV, _FABS, _SIN, _COS = range(11)
@@ -228,6 +229,54 @@ int tolalloc_run(int64_t n_box, int64_t n_in, int64_t n_out, int64_t n_reg, int6
     free(rl); free(rh);
     return 0;
 }
+
+/* The centred-form bound of the support value H(w) of each box's vector error set at each
+   direction (tolalloc.proof.bounds._CentredSupport, whose numpy form is the reference): the
+   same terms, summed in another order, which the same rounding allowances cover. */
+int tolalloc_support(int64_t n_box, int64_t k, int64_t n, int64_t d, int64_t shared,
+                     const double *w, const int64_t *boxes, const double *a, const double *e,
+                     const double *thr_base, const double *e_t, const double *cnst,
+                     const double *reach_t, const double *gm, const double *r,
+                     const double *v_err, const double *tu, double *out) {
+    double moved[3 * 16];
+    if (d > 16) return 1;
+    double inflate = 1.0 + (double)(2 * n + d + 8 + 4) * EPS;
+    for (int64_t bi = 0; bi < n_box; ++bi) {
+        int64_t box = boxes[bi];
+        const double *ab = a + box * 3 * n, *eb = e + box * 3 * n;
+        const double *tb = thr_base + box * n, *rt = reach_t + box * n;
+        const double *gb = gm + box * n * 3 * d, *rb = r + box * d, *et = e_t + box * 3;
+        for (int64_t kk = 0; kk < k; ++kk) {
+            const double *wk = w + ((shared ? 0 : bi * k) + kk) * 3;
+            double wx = wk[0], wy = wk[1], wz = wk[2];
+            double ax = fabs(wx), ay = fabs(wy), az = fabs(wz);
+            double base = 0.0, ambiguous = 0.0;
+            for (int64_t m = 0; m < 3 * d; ++m) moved[m] = 0.0;
+            for (int64_t j = 0; j < n; ++j) {
+                double alpha = wx * ab[j] + wy * ab[n + j] + wz * ab[2 * n + j];
+                double threshold = (ax * eb[j] + ay * eb[n + j] + az * eb[2 * n + j])
+                                   * (1.0 + 8 * EPS) + tb[j];
+                double magnitude = fabs(alpha);
+                base += magnitude * tu[j];
+                if (magnitude > threshold) {
+                    double weight = alpha > 0 ? tu[j] : -tu[j];
+                    const double *g = gb + j * 3 * d;
+                    for (int64_t m = 0; m < 3 * d; ++m) moved[m] += weight * g[m];
+                } else {
+                    ambiguous += rt[j];
+                }
+            }
+            double corner = 0.0;
+            for (int64_t i = 0; i < d; ++i) {
+                double along = wx * moved[i] + wy * moved[d + i] + wz * moved[2 * d + i];
+                corner += fabs(along) * rb[i];
+            }
+            double rest = ax * et[0] + ay * et[1] + az * et[2] + cnst[box];
+            out[bi * k + kk] = (base + rest + ambiguous + corner) * inflate + v_err[box];
+        }
+    }
+    return 0;
+}
 """
 
 _LIBRARY: list[Any] = []  # [the loaded library, or None when it cannot be compiled]
@@ -260,6 +309,9 @@ def _library() -> Any:
             function = library.tolalloc_run
             function.restype = ctypes.c_int
             function.argtypes = [ctypes.c_int64] * 6 + [ctypes.c_void_p] * 7
+            support = library.tolalloc_support
+            support.restype = ctypes.c_int
+            support.argtypes = [ctypes.c_int64] * 5 + [ctypes.c_void_p] * 13
         _LIBRARY.append(library)
     return _LIBRARY[0]
 
@@ -371,3 +423,38 @@ def _steps(program: Sequence[tuple[int, Any, int, int, int, Any]], rules: dict[A
             scalar.pop(o, None)
     return np.array(steps, dtype=np.int32).reshape(-1, 4), immediates
 
+
+def centred_support(directions: NDArray, boxes: NDArray, parts: Sequence[NDArray],
+                    tu: NDArray) -> NDArray | None:
+    """The centred-form support bounds ``(B, K)`` of :class:`tolalloc.proof.bounds.
+    _CentredSupport` by the compiled kernel, or None without it (or beyond 16 motion
+    variables).
+
+    Parameters
+    ----------
+    directions
+        ``(1 | B, K, 3)`` unit directions, shared or per box.
+    boxes
+        ``(B,)`` indices of the boxes in ``parts``.
+    parts
+        The direction-independent parts, per box: ``a`` and ``e`` ``(N, 3, n)``,
+        ``threshold_base`` ``(N, n)``, ``e_t`` ``(N, 3)``, ``const`` ``(N,)``, ``reach_t``
+        ``(N, n)``, ``gm_flat`` ``(N, n, 3 d)``, ``r`` ``(N, d)``, ``v_err`` ``(N,)``, all C
+        contiguous.
+    tu
+        ``(n,)`` tolerances. [parameter units]
+    """
+    library = _library()
+    a, e, threshold_base, e_t, const, reach_t, gm_flat, r, v_err = parts
+    n, d = a.shape[2], r.shape[1]
+    if library is None or d > 16:
+        return None
+    w = np.ascontiguousarray(directions, dtype=np.float64)
+    index = np.ascontiguousarray(boxes, dtype=np.int64)
+    k = w.shape[1]
+    out = np.empty((index.size, k))
+    arrays = (w, index, a, e, threshold_base, e_t, const, reach_t, gm_flat, r, v_err,
+              np.ascontiguousarray(tu, dtype=np.float64), out)
+    status = library.tolalloc_support(index.size, k, n, d, int(w.shape[0] == 1),
+                                      *(x.ctypes.data for x in arrays))
+    return None if status else out
