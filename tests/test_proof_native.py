@@ -214,3 +214,30 @@ def test_options_the_compiler_rejects_give_way_to_portable_ones(
     assert compiled.compile_library(source, "answer").answer() == 42
     monkeypatch.setattr(compiled, "C_OPTIONS", (("-fno-such-option-here",),))
     assert compiled.compile_library(source, "answer") is None
+
+
+@pytest.mark.parametrize(("n", "d", "k", "shared"), [(9, 4, 2881, True), (24, 6, 25, False),
+                                                     (3, 1, 321, True), (111, 7, 193, False)])
+def test_compiled_support_bounds_equal_the_numpy_form(n: int, d: int, k: int,
+                                                      shared: bool) -> None:
+    """The centred support bounds of vector errors (tolalloc.proof.bounds._CentredSupport):
+    the compiled kernel sums the same terms in another order, within the same rounding
+    allowances, so the two agree to a few ulps."""
+    from tolalloc.proof.bounds import _CentredSupport
+
+    rng = np.random.default_rng(n + d)
+    boxes = 40
+    support = _CentredSupport(rng.normal(size=(boxes, 3, n)),
+                              np.abs(rng.normal(size=(boxes, 3, n))) * 0.3,
+                              rng.normal(size=(boxes, 3, n, d)),
+                              np.abs(rng.normal(size=(boxes, d))) * 0.1,
+                              np.abs(rng.normal(size=n)))
+    chosen = rng.permutation(boxes)[:25]
+    w = rng.normal(size=(1 if shared else chosen.size, k, 3))
+    w /= np.linalg.norm(w, axis=2, keepdims=True)
+    compiled = native.centred_support(w, chosen, support._parts(), support.tu)
+    assert compiled is not None
+    reference = np.concatenate([support._chunk(w if shared else w[i:i + 1], chosen[i:i + 1], k)
+                                for i in range(chosen.size)])
+    np.testing.assert_allclose(compiled, reference, rtol=1e-14, atol=0)
+    assert np.array_equal(support(w, chosen), compiled)  # what the bounds use
