@@ -37,7 +37,7 @@ DEG = math.pi / 180.0
 #: without it; their proofs are tested in test_arm_proofs and timed by the benchmarks.
 SEARCHED_ONLY = {"panda_arm.toml", "panda_arm_full.toml"}
 RESULT_KEYS = {"output", "component", "method", "worst_case", "at", "bound", "limit", "ok",
-               "contributions"}
+               "certified", "contributions"}
 
 
 def invoke(*arguments: str):
@@ -174,7 +174,9 @@ def test_analyze(path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
             assert line["bound"] is None
         elif line["bound"] is not None:
             assert line["bound"] >= line["worst_case"] * (1 - 1e-9)
-        assert (line["limit"] is None) == (line["ok"] is None)
+        assert (line["limit"] is None) == (line["ok"] is None) == (line["certified"] is None)
+        if line["limit"] is not None:  # certified: the bound, not the search, meets the limit
+            assert line["certified"] == (line["bound"] is not None and line["ok"])
         shares = line["contributions"]
         assert set(shares) == set(document["tolerances"])
         if line["worst_case"] > 0:

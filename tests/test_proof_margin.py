@@ -113,6 +113,19 @@ def test_the_result_reports_the_margin_and_each_allocated_limit(with_margin):
     limits = [(line["limit"], line["allocated_limit"]) for line in document["requirements"]]
     assert [allocated / limit for limit, allocated in limits] == pytest.approx(
         [1 - PROOF_MARGIN] * 2, rel=1e-12)
+    # each requirement says whether its proven bound meets its (the user's) limit
+    assert [line["certified"] for line in document["requirements"]] == [
+        line["bound"] is not None and line["bound"] <= line["limit"] * (1 + 1e-9)
+        for line in document["requirements"]] == [True, True]
+
+
+def test_a_requirement_without_its_proof_is_not_certified(without_margin):
+    """Without the margin the binding requirement's bound lies above its limit: that line says
+    certified false although its worst case meets the limit."""
+    lines = without_margin.to_dict()["requirements"]
+    assert any(line["worst_case"] <= line["limit"] * (1 + 1e-9) and not line["certified"]
+               for line in lines)
+    assert not without_margin.certified
 
 
 def test_a_certified_answer_keeps_its_limits():

@@ -243,6 +243,7 @@ class AllocationResult:
                 "worst_case": convert(result.worst_case, r.quantity),
                 "bound": None if result.bound is None else convert(result.bound, r.quantity),
                 "proof": proof_dict(result),
+                "certified": result.certified,
                 "at": pose_dict(problem, result.at),
                 "binding": outcome.binding,
                 # Cost per unit of limit: the internal derivative times internal-per-file units.

@@ -358,6 +358,7 @@ def result_dict(problem: Problem, r: ComponentResult, names: Sequence[str]) -> d
         "proof": proof_dict(r),
         "limit": None if r.limit is None else convert(r.limit, quantity),
         "ok": r.ok,
+        "certified": None if r.limit is None else r.certified,
         "contributions": {n: float(c) for n, c in zip(names, r.contributions, strict=True)},
     }
 
