@@ -241,3 +241,46 @@ def test_compiled_support_bounds_equal_the_numpy_form(n: int, d: int, k: int,
                                 for i in range(chosen.size)])
     np.testing.assert_allclose(compiled, reference, rtol=1e-14, atol=0)
     assert np.array_equal(support(w, chosen), compiled)  # what the bounds use
+
+
+def test_directories_that_stopped_processes_left_are_removed(monkeypatch: pytest.MonkeyPatch,
+                                                             tmp_path) -> None:
+    """A process killed while it compiles (SIGKILL, or a worker terminated) cannot clean up:
+    the next compilation removes such directories, once their process is gone and they are
+    older than STALE_AFTER, and nothing else."""
+    from tolalloc import compiled
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    child = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                           capture_output=True, text=True, check=True)
+    dead = int(child.stdout)  # that process has ended
+    old = os.stat(tmp_path).st_mtime - 3600
+    names = {f"tolalloc-jit-{dead}-old": (old, False), f"tolalloc-jit-{dead}-new": (None, True),
+             f"tolalloc-jit-{os.getpid()}-mine": (old, True), "tolalloc-jit-x-other": (old, True),
+             "someone-elses": (old, True)}
+    for name, (mtime, _) in names.items():
+        (tmp_path / name).mkdir()
+        if mtime is not None:
+            os.utime(tmp_path / name, (mtime, mtime))
+    compiled.remove_stale_directories()
+    assert {p.name for p in tmp_path.iterdir()} == {n for n, (_, kept) in names.items() if kept}
+
+
+def test_a_hung_compiler_is_stopped(monkeypatch: pytest.MonkeyPatch, tmp_path) -> None:
+    """A compiler that takes longer than COMPILE_SECONDS is stopped with its subprocesses and
+    the numpy rules serve; nothing is left behind."""
+    from tolalloc import compiled
+
+    hang = tmp_path / "hang.sh"
+    hang.write_text("#!/bin/sh\nsleep 30\n")
+    hang.chmod(0o755)
+    private = tmp_path / "tmp"
+    private.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(private))
+    monkeypatch.setenv("CC", str(hang))
+    monkeypatch.setattr(compiled, "COMPILE_SECONDS", 0.5)
+    monkeypatch.setattr(compiled, "C_OPTIONS", (("-O2",),))
+    pending = compiled.start_library("int answer(void) { return 42; }", "answer")
+    assert pending is not None and pending.result() is None
+    assert pending._process.returncode is not None  # stopped, not left running
+    assert os.listdir(private) == []

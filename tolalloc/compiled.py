@@ -1,10 +1,12 @@
-"""Compiling CasADi functions to machine code, leaving nothing behind.
+"""Compiling CasADi functions and C sources to machine code, leaving nothing behind.
 
 A JIT-compiled function evaluates about five times faster than CasADi's virtual machine. The C
 source and the shared object are made in a private temporary directory that is removed as soon
 as the library is loaded (the loaded code stays mapped), so no process, worker processes
-included, leaves files in the temporary directory. Without a C compiler, or with
-``TOLALLOC_JIT=0``, the virtual machine is used: the same numbers, slower.
+included, leaves files in the temporary directory; a process killed while it compiles (SIGKILL,
+a terminated worker), which cannot clean up, leaves one that the next compilation removes
+(:func:`remove_stale_directories`). Without a C compiler, or with ``TOLALLOC_JIT=0``, the
+virtual machine (and numpy, for the C sources) is used: the same numbers, slower.
 """
 
 from __future__ import annotations
@@ -22,6 +24,8 @@ __all__ = [
     "compile_function",
     "compile_library",
     "jit_enabled",
+    "private_directory",
+    "remove_stale_directories",
     "start_library",
 ]
 
@@ -31,6 +35,53 @@ def jit_enabled() -> bool:
     if os.environ.get("TOLALLOC_JIT", "1").strip().lower() in ("0", "no", "false", "off"):
         return False
     return shutil.which(os.environ.get("CC", "gcc")) is not None or shutil.which("cc") is not None
+
+
+_PREFIX = "tolalloc-jit-"
+#: A directory of a process that no longer exists is removed once it is this old [s]: a
+#: live compilation's directory lasts about a second.
+STALE_AFTER = 60.0
+
+
+def private_directory() -> str:
+    """A fresh private temporary directory for compiling, named after this process, after
+    removing those that processes stopped without their exit handlers (SIGKILL, SIGTERM, a
+    terminated worker) left behind (:func:`remove_stale_directories`)."""
+    remove_stale_directories()
+    return tempfile.mkdtemp(prefix=f"{_PREFIX}{os.getpid()}-")
+
+
+def remove_stale_directories() -> None:
+    """Remove the compiling directories (``tolalloc-jit-<pid>-*``) in the temporary
+    directory whose process no longer exists and that are older than :data:`STALE_AFTER`."""
+    import time
+
+    try:
+        entries = list(os.scandir(tempfile.gettempdir()))
+    except OSError:
+        return
+    for entry in entries:
+        owner = entry.name[len(_PREFIX):].split("-", 1)[0]
+        if not entry.name.startswith(_PREFIX) or not owner.isdigit():
+            continue
+        try:
+            if (not entry.is_dir(follow_symlinks=False) or _alive(int(owner))
+                    or time.time() - entry.stat(follow_symlinks=False).st_mtime < STALE_AFTER):
+                continue
+        except OSError:
+            continue
+        shutil.rmtree(entry.path, ignore_errors=True)
+
+
+def _alive(pid: int) -> bool:
+    """Whether a process ``pid`` exists (ours or another user's)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # it exists, but is not ours
+        return True
+    return True
 
 
 def compile_function(function: Any, name: str) -> Any:
@@ -47,7 +98,10 @@ def compile_function(function: Any, name: str) -> Any:
         return function
     import casadi as ca
 
-    directory = tempfile.mkdtemp(prefix="tolalloc-jit-")
+    try:
+        directory = private_directory()
+    except OSError:  # no temporary directory to compile in: the virtual machine serves
+        return function
     try:
         inputs = [ca.SX.sym(f"i{k}", function.sparsity_in(k)) for k in range(function.n_in())]
         return ca.Function(
@@ -156,6 +210,8 @@ C_OPTIONS = (
     ("-O3", "-march=native"),
     ("-O2",),
 )
+#: Longest time a compiler may take before it is stopped (and the numpy rules serve) [s].
+COMPILE_SECONDS = 60.0
 _C_COMMON = ("-pipe", "-shared", "-fPIC", "-ffp-contract=off", "-fno-fast-math",
              "-fno-math-errno")
 
@@ -165,10 +221,16 @@ class PendingLibrary:
     runs while Python goes on, and a thread loads the library as soon as it is made (trying
     the portable options of :data:`C_OPTIONS` when the first fail).
 
-    The files are made in a private temporary directory, which the thread removes once the
-    library is loaded (or the compiler failed), whether or not anyone asks for the library; at
-    exit, a compiler still running is stopped and the directory removed. Made by
+    The files are made in a private temporary directory (:func:`private_directory`), which the
+    thread removes once the library is loaded (or the compiler failed or took longer than
+    :data:`COMPILE_SECONDS`, when it is stopped), whether or not anyone asks for the
+    library; at exit, a compiler still running is stopped and the directory removed. Made by
     :func:`start_library`; :meth:`result` waits for it.
+
+    Raises
+    ------
+    OSError
+        When the directory or the source cannot be made (the directory is removed).
     """
 
     def __init__(self, source: str, name: str, compiler: str) -> None:
@@ -176,29 +238,31 @@ class PendingLibrary:
         import threading
 
         self.owner = os.getpid()  # a forked child has neither the compiler nor the thread
-        self.directory = tempfile.mkdtemp(prefix="tolalloc-jit-")
         self._library: Any = None
         self._ready = threading.Event()
         self._lock = threading.Lock()
-        self._stopped = False
-        c_file = os.path.join(self.directory, f"{name}.c")
-        library_path = os.path.join(self.directory, f"{name}.so")
-        with open(c_file, "w", encoding="ascii") as stream:
-            stream.write(source)
+        self._stopped = False  # no compiler may start (exit)
+        self._running = False  # a compiler was started and not yet waited for
+        self._process: Any = None
+        self.directory = private_directory()
+        try:
+            c_file = os.path.join(self.directory, f"{name}.c")
+            library_path = os.path.join(self.directory, f"{name}.so")
+            with open(c_file, "w", encoding="ascii") as stream:
+                stream.write(source)
+        except OSError:
+            shutil.rmtree(self.directory, ignore_errors=True)
+            raise
         self._commands = [[compiler, *options, *_C_COMMON, "-o", library_path, c_file, "-lm"]
                           for options in C_OPTIONS]
-        self._process: Any = None
-        if not self._start(self._commands[0]):
-            self._remove()
-            return
-        atexit.register(self._at_exit)
+        atexit.register(self._at_exit)  # before any compiler starts
         threading.Thread(target=self._load, args=(library_path,), daemon=True).start()
 
     def result(self) -> Any:
         """The loaded library (``ctypes.CDLL``), or None when compiling failed."""
         if os.getpid() != self.owner:
             return None
-        self._ready.wait(timeout=300)
+        self._ready.wait(timeout=2 * COMPILE_SECONDS * len(self._commands))
         return self._library
 
     def _start(self, command: list[str]) -> bool:
@@ -217,21 +281,50 @@ class PendingLibrary:
                     start_new_session=True)
             except OSError:
                 return False
+            self._running = True
         return True
+
+    def _finished(self) -> int | None:
+        """Wait for the compiler (stopping it after :data:`COMPILE_SECONDS`): its exit code,
+        None when it was stopped."""
+        import subprocess
+
+        try:
+            code = self._process.wait(timeout=COMPILE_SECONDS)
+        except subprocess.TimeoutExpired:
+            self._stop()
+            self._process.wait()
+            code = None
+        with self._lock:
+            self._running = False
+        return code
 
     def _load(self, library_path: str) -> None:
         import ctypes
 
         try:
-            for k, command in enumerate(self._commands):
-                if (k and not self._start(command)) or self._process.wait(timeout=120) != 0:
-                    continue
-                self._library = ctypes.CDLL(library_path)
-                break
-        except Exception:  # a stopped or hung compiler: no library, the numpy rules serve
+            for command in self._commands:
+                if self._start(command) and self._finished() == 0:
+                    self._library = ctypes.CDLL(library_path)
+                    break
+        except Exception:  # a failed library: none, the numpy rules serve
             self._library = None
         finally:
+            import atexit
+
+            atexit.unregister(self._at_exit)  # nothing is left to clean up at exit
             self._remove()
+
+    def _stop(self) -> None:
+        """Stop a running compiler and its subprocesses (its session)."""
+        import signal
+
+        with self._lock:
+            if self._running and self._process.returncode is None:
+                try:
+                    os.killpg(self._process.pid, signal.SIGKILL)
+                except OSError:  # already gone
+                    pass
 
     def _remove(self) -> None:
         with self._lock:
@@ -241,15 +334,9 @@ class PendingLibrary:
     def _at_exit(self) -> None:
         if os.getpid() != self.owner or self._ready.is_set():
             return
-        import signal
-
         with self._lock:
             self._stopped = True
-            if self._process is not None and self._process.poll() is None:
-                try:
-                    os.killpg(self._process.pid, signal.SIGKILL)
-                except OSError:  # already gone
-                    pass
+        self._stop()
         self._ready.wait(timeout=10)
         self._remove()
 
@@ -270,7 +357,10 @@ def start_library(source: str, name: str) -> PendingLibrary | None:
     compiler = shutil.which(os.environ.get("CC", "gcc")) or shutil.which("cc")
     if compiler is None:
         return None
-    return PendingLibrary(source, name, compiler)
+    try:
+        return PendingLibrary(source, name, compiler)
+    except OSError:  # no temporary directory to compile in: the numpy rules serve
+        return None
 
 
 def compile_library(source: str, name: str) -> Any:

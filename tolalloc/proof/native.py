@@ -288,8 +288,9 @@ def start_compiling(background: bool = True) -> None:
     needs it (nothing when it is compiled, being compiled, or compiling is off).
 
     Only the main process compiles ahead: a worker process may be stopped without running its
-    exit handlers, which would leave the compiler's directory behind, so a worker compiles
-    when its first proof needs the kernel (``background=False``: now, in any process)."""
+    exit handlers (its directory is then left to the next compilation to remove), so a worker
+    compiles when its first proof needs the kernel, which keeps that window short
+    (``background=False``: now, in any process)."""
     import multiprocessing
 
     if _LIBRARY or os.getpid() in _PENDING:
