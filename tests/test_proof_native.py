@@ -130,7 +130,7 @@ def test_the_flagship_and_arm_enclosures_are_the_numpy_ones(problem: str, label:
     dependencies, enclosure = block_enclosure(
         model, box, list(component.rows), [int(c) for c in model.component_columns(component)])
     assert enclosure is not None
-    function = enclosure.enclosure._taylor or enclosure.enclosure._combined
+    function = enclosure.enclosure.box_function
     rng = np.random.default_rng(3)
     lower, upper = box.lower[dependencies], box.upper[dependencies]
     lo = lower + (upper - lower) * rng.random((300, len(dependencies)))

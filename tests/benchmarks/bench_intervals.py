@@ -42,7 +42,7 @@ def taylor_function(problem: str, label: str):
     dependencies, enclosure = block_enclosure(
         model, box, list(component.rows), [int(c) for c in model.component_columns(component)])
     assert enclosure is not None
-    function = enclosure.enclosure._taylor or enclosure.enclosure._combined
+    function = enclosure.enclosure.box_function
     return function, box.lower[dependencies], box.upper[dependencies]
 
 

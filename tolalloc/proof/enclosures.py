@@ -11,12 +11,16 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .directions import Frames, planar_frames
 from .rounding import _EPS, FloatArray, _mid_rad, _up_sum
+
+if TYPE_CHECKING:
+    from .intervals import IntervalFunction
 
 __all__ = ["CentredEnclosure", "CentredParts", "JacobianEnclosure", "with_parts"]
 
@@ -212,6 +216,12 @@ class JacobianEnclosure:
                 "jacobian_gradient_hessian", [q],
                 [ca.cse(ca.vertcat(entries, ca.vec(gradient), *hessian))]))
 
+    @property
+    def box_function(self) -> IntervalFunction:
+        """The interval function :meth:`centred` evaluates over the boxes: ``vec(J)`` with its
+        gradient, and with the Hessian in the second-order form."""
+        return self._taylor if self._taylor is not None else self._combined
+
     def _jacobian(self, lower: FloatArray, upper: FloatArray) -> tuple[FloatArray, FloatArray]:
         """The natural enclosure of ``vec(J)`` over boxes, ``(N, R n)`` each."""
         if self._natural is None:
@@ -246,12 +256,11 @@ class JacobianEnclosure:
 
         centre_gradient: tuple[FloatArray, FloatArray] | tuple[None, None] = (None, None)
         taylor = None
+        b_lo, b_hi, smooth = self.box_function.with_smoothness(lo, hi)
         if self._taylor is None:
             c_lo, c_hi = self._jacobian(centre, centre)
-            b_lo, b_hi, smooth = self._combined.with_smoothness(lo, hi)
         else:
             c_lo, c_hi = self._combined(centre, centre)
-            b_lo, b_hi, smooth = self._taylor.with_smoothness(lo, hi)
             centre_gradient = (gradient(c_lo), gradient(c_hi))
             taylor = self._split(_taylor_remainder(b_lo[:, m + m * d:], b_hi[:, m + m * d:],
                                                    radius, m))
