@@ -206,10 +206,14 @@ method = "rss"
 """
 
 
-def test_a_margin_too_small_for_the_proof_says_so_and_a_larger_one_certifies():
-    # An rss bound converges more slowly than a worst case's: 0.2 % below the limit leaves its
+def test_a_margin_too_small_for_the_proof_says_so_and_a_larger_one_certifies(monkeypatch):
+    # Without the polygon-vertex bounds (as for a chain that is not multiaffine in its angles)
+    # an rss bound converges more slowly than a worst case's: 0.2 % below the limit leaves its
     # proof too little room within the box budget (found by trying; a review's finding), so the
     # answer says what was tried and what may help, and 1 % certifies it.
+    from tolalloc import certification
+
+    monkeypatch.setattr(certification, "POLYGON_MAX_VARIABLES", 0)
     problem = loads_problem(TWO_LINK_RSS)
     small = allocate(problem)
     assert not small.certified

@@ -50,11 +50,15 @@ from .proof import (
     JacobianEnclosure,
     certified_maxima,
     restrict_inputs,
+    scalar_worst_case_bounds,
     scalar_worst_case_bounds_centred,
     vector_worst_case_bounds_centred,
+    vector_worst_case_bounds_refined,
     with_parts,
 )
+from .proof.lifting import lift_angles
 from .proof.native import start_compiling
+from .proof.polygons import PolygonEnclosure, choose_pieces, polygon_excess
 from .proof.reach import RotationStage, rotation_error_bounds
 from .serial import invariant_motion, rotation_component, rotation_stages
 
@@ -95,6 +99,25 @@ MIN_MARGIN = 4e-5
 #: tighter bounds save (the flagship's 4-variable axis proof: 9.4k boxes instead of 29.5k; the
 #: six-joint arm's 6-variable proofs, limited by the box budget, only got slower).
 SECOND_ORDER_MAX_VARIABLES = 4
+EPS = float(np.finfo(np.float64).eps)
+#: Blocks of at most this many motion variables are bounded at polygon vertices when they are
+#: multiaffine (``3^d`` vertex combinations per box at least).
+POLYGON_MAX_VARIABLES = 7
+#: Estimated excess a box's polygons may add to its bound, as a share of the level [-]: their
+#: sub-arcs are chosen for it (:func:`~tolalloc.proof.polygons.choose_pieces`), since finer
+#: polygons cost fewer vertices than splitting the box for the same excess.
+POLYGON_EXCESS = 0.005
+#: Share of the room between a box's centre value and the level its polygons may take.
+POLYGON_SHARE = 0.5
+#: Polygon vertex combinations times the block's columns one search may bound (a vertex costs
+#: about 0.2 us per column: 2.5 million vertices of the six-joint arm's 24 columns take about
+#: 12 s, what its baseline's proof to 1 % needs); beyond, its boxes get the centred interval
+#: forms alone, which cost far less per box and converge more slowly on wide boxes, so that
+#: the proof's time stays bounded (a seven-axis arm's whole workspace would take hours of
+#: vertices).
+POLYGON_WORK_BUDGET = 60_000_000
+#: Largest number of polygon vertex combinations per box.
+POLYGON_MAX_VERTICES = 4096
 MAX_COVER_BYTES = 64e6  #: Largest cover kept per group of components (see :class:`Cover`). [bytes]
 #: Share of the room between the best value and the stopping level that the reachable-set
 #: bound may spend on its polygons (the rest absorbs the gap between the best value found and
@@ -250,8 +273,12 @@ class CachedEnclosure:
     _PARTS = ("a", "remainder", "gm", "g_rad", "ok")
 
     def __init__(self, enclosure: JacobianEnclosure, budget: ByteBudget,
-                 vector_rows: Sequence[tuple[int, ...]] = ()) -> None:
+                 vector_rows: Sequence[tuple[int, ...]] = (), *,
+                 polygons: PolygonEnclosure | None = None) -> None:
         self.enclosure = enclosure
+        #: The block's enclosures at polygon vertices, when it is multiaffine in its lifted
+        #: motion variables (:func:`~tolalloc.proof.lifting.lift_angles`), else None.
+        self.polygons = polygons
         self.budget = budget
         self.vector_rows = [tuple(rows) for rows in vector_rows]
         self.index: dict[bytes, int] = {}
@@ -461,6 +488,16 @@ def proven_dependencies(model: ErrorModel, box: WorkspaceBox, function: Any) -> 
     return tuple(k for k, row in zip(candidates, per_variable, strict=True) if np.any(row != 0))
 
 
+def polygon_enclosure(restricted: Any) -> PolygonEnclosure | None:
+    """The polygon-vertex enclosures of a Jacobian block (a function of its motion
+    variables), when it is proven multiaffine in their lifted inputs and has few enough
+    variables for the vertex combinations (:data:`POLYGON_MAX_VARIABLES`); else None."""
+    if int(restricted.numel_in(0)) > POLYGON_MAX_VARIABLES:
+        return None
+    lifted = lift_angles(restricted)
+    return None if lifted is None else PolygonEnclosure(lifted)
+
+
 def block_enclosure(
     model: ErrorModel, box: WorkspaceBox, rows: Sequence[int], columns: Sequence[int]
 ) -> tuple[list[int], CachedEnclosure | None]:
@@ -490,7 +527,7 @@ def block_enclosure(
             enclosure = CachedEnclosure(
                 JacobianEnclosure(restricted, len(columns),
                                   second_order=len(dependencies) <= SECOND_ORDER_MAX_VARIABLES),
-                cache.budget, vector_rows)
+                cache.budget, vector_rows, polygons=polygon_enclosure(restricted))
         found = (dependencies, enclosure)
         cache.blocks.put(key, found)
     return found
@@ -773,6 +810,8 @@ class _OutputProof:
         self.cover_key = CoverKey(tuple(self.rows), tuple(self.columns), box.key,
                                   tuple(self.targets))
         self.cache = proof_cache(model)
+        #: Polygon vertex combinations bounded so far (see :data:`POLYGON_WORK_BUDGET`).
+        self.vertices = 0
 
     # -- the two callbacks of the branch and bound -------------------------------------------
 
@@ -781,7 +820,27 @@ class _OutputProof:
         """Proven bounds ``(N, K)`` of every target over each box, and the spread ``(N, d)``
         of each motion variable: its half width times the weighted slopes of the block's
         entries, ``r_i sum_rj t_j max|dJ_rj/dq_i|``, the first-order share of the bounds'
-        excess that splitting across it halves (the smear rule)."""
+        excess that splitting across it halves (the smear rule).
+
+        Where the block has polygon-vertex enclosures and the proof's budget for them is not
+        spent, the boxes whose centred bounds do not retire them get the polygon bounds too
+        (the smaller of the two holds) and their spread is the polygons' estimated excess."""
+        bounds, slopes, spread = self._centred_bounds(box_lower, box_upper, levels)
+        assert self.enclosure is not None
+        polygons = self.enclosure.polygons
+        if polygons is None or self.vertices * len(self.columns) >= POLYGON_WORK_BUDGET:
+            return bounds, slopes, spread
+        open_boxes = np.flatnonzero(np.any(bounds > levels[None, :], axis=1))
+        if open_boxes.size:
+            found, _, excess = self._polygon_bounds(polygons, box_lower[open_boxes],
+                                                    box_upper[open_boxes], levels)
+            bounds[open_boxes] = np.minimum(bounds[open_boxes], found)
+            spread[open_boxes] = excess
+        return bounds, slopes, spread
+
+    def _centred_bounds(self, box_lower: NDArray, box_upper: NDArray,
+                        levels: NDArray) -> tuple[NDArray, None, NDArray]:
+        """:meth:`interval_bounds` by the centred (and Taylor) forms alone."""
         assert self.enclosure is not None
         bounds = np.empty((box_lower.shape[0], len(self.targets)))
         centred = self.enclosure.centred(box_lower, box_upper)
@@ -802,6 +861,45 @@ class _OutputProof:
                 bounds[:, k] = scalar_worst_case_bounds_centred(centred, self.weights,
                                                                 local_rows)[:, 0]
         return bounds, None, spread
+
+    def _polygon_bounds(self, polygons: PolygonEnclosure, box_lower: NDArray,
+                        box_upper: NDArray, levels: NDArray) -> tuple[NDArray, None, NDArray]:
+        """Proven bounds ``(N, K)``: the largest, over each box's polygon vertex combinations
+        (:mod:`tolalloc.proof.polygons`), of the natural bounds at the vertex enclosures; and
+        the spread ``(N, d)``, each angle's estimated share of the excess."""
+        bounds = np.full((box_lower.shape[0], len(self.targets)), -np.inf)
+        width = box_upper - box_lower
+        turning, centre = polygons.turning_sizes(box_lower, box_upper, self.weights,
+                                                 list(range(len(self.rows))), len(self.rows))
+        finite = levels[np.isfinite(levels)]
+        level = finite.min() if finite.size else 0.0
+        allowed = np.full(box_lower.shape[0], POLYGON_EXCESS * level)
+        if len(self.targets) == 1 and self.targets[0].component.is_vector:
+            # Room below the level: what the box's polygons may add (half of it; the rest
+            # for the rise of the value away from the centre).
+            allowed = np.maximum(allowed, POLYGON_SHARE * (level - centre))
+        pieces = choose_pieces(width, turning, allowed, POLYGON_MAX_VERTICES)
+        self.vertices += int(polygons.vertex_count(box_lower, box_upper, pieces).sum())
+        for owner, j_mid, j_rad in polygons.enclosures(box_lower, box_upper, pieces):
+            # |J| <= |mid| + rad, rounded up: all the scalar and rss bounds need.
+            with np.errstate(invalid="ignore"):
+                magnitude = (np.abs(j_mid) + j_rad) * (1.0 + 2 * EPS)
+            magnitude = np.where(np.isnan(magnitude), np.inf, magnitude)
+            for k, (target, local_rows) in enumerate(zip(self.targets, self.local,
+                                                         strict=True)):
+                if target.method == "rss":
+                    size = magnitude.reshape(magnitude.shape[0], -1, len(self.rows))
+                    terms = size[:, :, local_rows] * self.weights[None, :, None]
+                    values = np.sqrt(np.sum(terms * terms, axis=(1, 2))
+                                     * (1 + 1e-12)) * (1 + 1e-12)
+                elif target.component.is_vector:
+                    values = vector_worst_case_bounds_refined(j_mid, j_rad, self.weights,
+                                                              local_rows, enough=levels[k])
+                else:
+                    values = scalar_worst_case_bounds(-magnitude, magnitude, self.weights,
+                                                      local_rows)[:, 0]
+                np.maximum.at(bounds[:, k], owner, values)
+        return bounds, None, polygon_excess(width, pieces, turning)
 
     def point_values(self, points: NDArray) -> NDArray:
         """Values ``(N, K)`` at points of the dependencies' sub-box: lower bounds attained
@@ -913,6 +1011,7 @@ class _OutputProof:
                           start: Any, pruned: Any
                           ) -> tuple[list[CertifiedMaximum], list[tuple[NDArray, ...]]]:
         record: list[tuple[NDArray, NDArray, NDArray]] = []
+        self.vertices = 0  # each search has its own polygon budget
         dependencies = self.dependencies
         result = certified_maxima(
             self.interval_bounds, self.point_values, self.box.lower[dependencies],

@@ -20,6 +20,7 @@ from .bounds import (
     scalar_worst_case_bounds_centred,
     vector_worst_case_bounds,
     vector_worst_case_bounds_centred,
+    vector_worst_case_bounds_refined,
 )
 from .branch_and_bound import CertifiedMaximum, certified_maxima, certified_maximum
 from .directions import Frames, circle_grid, direction_grid, planar_frames
@@ -43,5 +44,6 @@ __all__ = [
     "scalar_worst_case_bounds_centred",
     "vector_worst_case_bounds",
     "vector_worst_case_bounds_centred",
+    "vector_worst_case_bounds_refined",
     "with_parts",
 ]

@@ -19,7 +19,10 @@ Upper bounds are rounded up (:mod:`tolalloc.proof.rounding`).
 
 from __future__ import annotations
 
+import itertools
+import math
 from collections.abc import Callable, Sequence
+from functools import lru_cache
 from typing import Literal, overload
 
 import numpy as np
@@ -34,7 +37,7 @@ from .directions import (
     planar_frames,
 )
 from .enclosures import CentredEnclosure, _centred_parts
-from .native import centred_support
+from .native import centred_support, point_parts, point_support
 from .rounding import _EPS, _TINY, FloatArray, _mid_rad, _up_sum
 
 __all__ = [
@@ -42,6 +45,7 @@ __all__ = [
     "scalar_worst_case_bounds_centred",
     "vector_worst_case_bounds",
     "vector_worst_case_bounds_centred",
+    "vector_worst_case_bounds_refined",
 ]
 
 #: Working memory per chunk of the direction-grid products [float64 elements]; small enough to
@@ -553,3 +557,214 @@ class _CentredSupport:
         base -= np.matmul(fixed, self.reach_t[b][:, :, None])[:, :, 0]
         return _up_sum(base + corner, 2 * n + d + 8) + self.v_err[b][:, None]
 
+
+
+#: The direction grids of :func:`vector_worst_case_bounds_refined`, coarse to fine
+#: (:func:`direction_grid` subdivisions: 21, 81, 1281 and 11 521 directions, covering angles
+#: 20.9, 10.8, 2.7 and 0.91 deg, factors 1.070, 1.018, 1.0011 and 1.00013); the second is
+#: taken whole.
+REFINED_SUBDIVISIONS = (2, 4, 16, 48)
+#: Caps of a grid that are refined per zonotope at most; a zonotope with more candidate caps
+#: takes the whole finer grid.
+REFINED_CAPS = 8
+#: Largest grid taken whole for a zonotope with too many candidate caps.
+REFINED_WHOLE_GRID = 1281
+
+
+@lru_cache(maxsize=4)
+def _cap_neighbours(coarse: int, fine: int) -> NDArray[np.intp]:
+    """``(K_coarse, B)`` indices of the ``fine`` grid's directions within the sum of both
+    covering angles of each ``coarse`` direction, up to sign (padded with repeats): every
+    direction of a coarse cap is within the fine covering angle of one of them."""
+    w_c, cos_c = direction_grid(coarse)
+    w_f, cos_f = direction_grid(fine)
+    reach = math.cos(math.acos(min(cos_c, 1.0)) + math.acos(min(cos_f, 1.0))) - 1e-9
+    near = np.abs(w_c @ w_f.T) >= reach
+    width = int(near.sum(axis=1).max())
+    out = np.empty((w_c.shape[0], width), dtype=np.intp)
+    for k, row in enumerate(near):
+        found = np.flatnonzero(row)
+        out[k, :found.size] = found
+        out[k, found.size:] = found[0]
+    out.setflags(write=False)
+    return out
+
+
+def vector_worst_case_bounds_refined(
+    J_mid: ArrayLike,
+    J_rad: ArrayLike,
+    t: ArrayLike,
+    rows3: Sequence[int] | ArrayLike,
+    *,
+    enough: ArrayLike | None = None,
+) -> FloatArray:
+    """Upper bounds of ``g = max_s |sum_j s_j t_j J_j|`` over small enclosures of ``J``.
+
+    For many narrow enclosures (e.g. at polygon vertices): as :func:`vector_worst_case_bounds`,
+    the midpoint zonotope's largest length plus ``sum_j t_j |R_j|``; the first term is bounded
+    by the support values ``H(w) = sum_j t_j |w . Jc_j|`` at grids refined only where the
+    longest vector can point. With the covering angle ``theta`` of a grid, the longest vector
+    ``p`` (direction ``u``) lies in the cap of radius ``theta`` around some grid direction
+    ``w`` (up to sign), and ``H(w) >= |p| cos(theta) >= L cos(theta)`` for any length ``L``
+    of the zonotope (here a vertex found by ascent, rounded down): only the caps with
+    ``H(w) >= L cos(theta)`` can hold ``u``. The next grid's directions within both covering
+    angles of those caps' centres (:func:`_cap_neighbours`) then give
+    ``|p| <= max H(w') / cos(theta')`` over them. A zonotope with more than
+    :data:`REFINED_CAPS` candidate caps takes the whole next grid (up to
+    :data:`REFINED_WHOLE_GRID` directions; beyond, it keeps its bound). The grids of
+    :data:`REFINED_SUBDIVISIONS` bring the factor from 1.070 to 1.00013.
+
+    Parameters
+    ----------
+    J_mid, J_rad
+        Midpoints and radii of the enclosures, shape ``(N, rows * n)`` in casadi ``vec``
+        (column-major) order [error unit / parameter unit].
+    t
+        Tolerances [parameter unit], shape ``(n,)``, ``>= 0``.
+    rows3
+        The three row indices of the vector component.
+    enough
+        Optional per-enclosure level: where a bound is already at most it, or where the
+        zonotope's length found exceeds it, no finer grid is taken.
+
+    Returns
+    -------
+    NDArray[np.float64]
+        Upper bounds [error unit], shape ``(N,)``; ``inf`` where an enclosure with a positive
+        tolerance is unbounded.
+    """
+    tt = _tolerances(t)
+    mid = np.asarray(J_mid, dtype=np.float64)
+    rad = np.asarray(J_rad, dtype=np.float64)
+    if mid.ndim != 2 or mid.shape != rad.shape or tt.size == 0 or mid.shape[1] % tt.size:
+        raise ValueError(f"J must be (N, rows * {tt.size}) in casadi vec order, got "
+                         f"{mid.shape} and {rad.shape}")
+    n_rows = mid.shape[1] // tt.size
+    idx = _row_indices(rows3, n_rows)
+    if idx.size != 3:
+        raise ValueError(f"rows3 must hold three row indices, got {idx.tolist()}")
+    columns = np.flatnonzero(tt > 0)
+    n_box = mid.shape[0]
+    if columns.size == 0 or n_box == 0:
+        return np.zeros(n_box)
+    weighted, rad_term, err, finite, nonzero = _point_parts(mid, rad, n_rows, idx, columns,
+                                                            tt[columns])
+    level = None if enough is None else np.broadcast_to(
+        np.asarray(enough, dtype=np.float64), (n_box,)) - rad_term
+    top = _refined_longest(weighted, err, level)
+    result = (top + rad_term) * (1.0 + 8 * _EPS) + np.where(nonzero, _TINY, 0.0)
+    return np.where(finite, result, np.inf)
+
+
+def _point_parts(mid: FloatArray, rad: FloatArray, n_rows: int, rows3: NDArray[np.intp],
+                 columns: NDArray[np.intp], t: FloatArray) -> tuple[NDArray, ...]:
+    """``(weighted (N, 3, n), rad_term, err, finite, nonzero)`` of the midpoint zonotopes of
+    midpoint-radius enclosures ``(N, m)`` in vec order: by the compiled kernel when there is
+    one (the same formulas, summed in another order), else by numpy."""
+    found = point_parts(mid, rad, n_rows, rows3, columns, t)
+    if found is not None:
+        return found
+    n = columns.size
+    pick = (columns[:, None] * n_rows + rows3[None, :]).T.reshape(-1)  # (3 n): [c, j]
+    mid = mid[:, pick].reshape(-1, 3, n)
+    rad = rad[:, pick].reshape(-1, 3, n)
+    finite = np.all(np.isfinite(mid) & np.isfinite(rad), axis=(1, 2))
+    nonzero = np.any((mid != 0) | (rad != 0), axis=(1, 2))
+    mid = np.where(finite[:, None, None], mid, 0.0)
+    rad = np.where(finite[:, None, None], rad, 0.0)
+    rad_term = (np.sqrt(np.einsum("bcj,bcj->bj", rad, rad)) @ t) * (1.0 + (n + 8) * _EPS)
+    err = 4.0 * (n + 4) * _EPS * (np.abs(mid).sum(axis=1) @ t)
+    return np.ascontiguousarray(mid * t), rad_term, err, finite, nonzero
+
+
+def _supports(weighted: FloatArray, table: FloatArray, index: NDArray[np.intp] | None,
+              err: FloatArray) -> FloatArray:
+    """``(N, K)`` rounded-up support values ``sum_j |w . weighted_j| (1 + 4 eps) + err`` at the
+    directions ``table`` (all of them, or the rows ``index`` ``(N, K)`` per zonotope): by the
+    compiled kernel when there is one, else in chunks that stay in cache."""
+    found = point_support(weighted, table, index, err)
+    if found is not None:
+        return found
+    n_box, _, n = weighted.shape
+    k = table.shape[0] if index is None else index.shape[1]
+    out = np.empty((n_box, k))
+    chunk = max(1, _CHUNK_ELEMENTS // (k * n))
+    for start in range(0, n_box, chunk):
+        sl = slice(start, start + chunk)
+        w = table if index is None else table[index[sl]]
+        out[sl] = np.abs(np.matmul(w, weighted[sl])).sum(axis=2)
+    return out * (1.0 + 4 * _EPS) + err[:, None]
+
+
+def _ascent_length(weighted: FloatArray, start: FloatArray) -> FloatArray:
+    """A length of each zonotope, rounded down: two ascent steps from ``start`` ``(N, 3)``
+    (signs of the generators along it, then along the vertex found)."""
+    w = start
+    length = np.zeros(weighted.shape[0])
+    for _ in range(2):
+        signs = np.where(np.einsum("nc,ncj->nj", w, weighted) >= 0, 1.0, -1.0)
+        vertex = np.einsum("ncj,nj->nc", weighted, signs)
+        size = np.sqrt(np.einsum("nc,nc->n", vertex, vertex))
+        length = np.maximum(length, size * (1.0 - 1e-12))
+        w = vertex / np.where(size > 0, size, 1.0)[:, None]
+    return length
+
+
+def _refined_longest(weighted: FloatArray, err: FloatArray,
+                     level: FloatArray | None) -> FloatArray:
+    """Upper bounds of the zonotopes' largest lengths by the refined grids."""
+    grid, cos_theta = direction_grid(REFINED_SUBDIVISIONS[0])
+    values = _supports(weighted, grid, None, err)
+    index = np.broadcast_to(np.arange(grid.shape[0]), values.shape)
+    best = values.argmax(axis=1)
+    bound = values[np.arange(values.shape[0]), best] / cos_theta
+    length = _ascent_length(weighted, grid[best])
+    active = np.arange(weighted.shape[0])
+    for coarse, fine in itertools.pairwise(REFINED_SUBDIVISIONS):
+        if level is not None:
+            keep = (bound[active] > level[active]) & (length[active] <= level[active])
+            active, values, index = active[keep], values[keep], index[keep]
+        if active.size == 0:
+            break
+        refined, values, index, cos_theta = _refine(weighted[active], err[active], values,
+                                                    index, length[active], cos_theta,
+                                                    coarse, fine)
+        active = active[refined]
+        bound[active] = np.minimum(bound[active], values.max(axis=1) / cos_theta)
+    return bound
+
+
+def _refine(weighted: FloatArray, err: FloatArray, values: FloatArray, index: NDArray[np.intp],
+            length: FloatArray, cos_coarse: float, coarse: int, fine: int
+            ) -> tuple[NDArray[np.intp], FloatArray, NDArray[np.intp], float]:
+    """Support values at the ``fine`` grid's directions around each zonotope's candidate
+    caps among the ``coarse`` grid's directions ``index`` (their ``values``), or at the whole
+    fine grid for a zonotope with more than :data:`REFINED_CAPS` candidates (when that grid
+    has at most :data:`REFINED_WHOLE_GRID` directions; else it is not refined): which
+    zonotopes were refined, their new values and grid indices (padded with ``-inf`` values),
+    and the fine covering angle's cosine."""
+    w_fine, cos_fine = direction_grid(fine)
+    neighbours = _cap_neighbours(coarse, fine)
+    caps = min(REFINED_CAPS, values.shape[1])
+    if caps * neighbours.shape[1] >= w_fine.shape[0]:  # the caps would hold the whole grid
+        every = np.arange(values.shape[0])
+        return (every, _supports(weighted, w_fine, None, err),
+                np.broadcast_to(np.arange(w_fine.shape[0]), (every.size, w_fine.shape[0])),
+                cos_fine)
+    count = (values >= length[:, None] * cos_coarse).sum(axis=1)
+    local = np.flatnonzero(count <= REFINED_CAPS)
+    whole = np.flatnonzero(count > REFINED_CAPS) if w_fine.shape[0] <= REFINED_WHOLE_GRID \
+        else np.zeros(0, dtype=np.intp)
+    order = np.argpartition(-values[local], caps - 1, axis=1)[:, :caps]
+    centres = np.take_along_axis(index[local], order, axis=1)
+    picked = neighbours[centres].reshape(local.size, caps * neighbours.shape[1])
+    width = max(picked.shape[1], w_fine.shape[0] if whole.size else 0)
+    refined = np.concatenate([local, whole])
+    out = np.full((refined.size, width), -np.inf)
+    new_index = np.zeros((refined.size, width), dtype=np.intp)
+    out[:local.size, :picked.shape[1]] = _supports(weighted[local], w_fine, picked, err[local])
+    new_index[:local.size, :picked.shape[1]] = picked
+    if whole.size:
+        out[local.size:, :w_fine.shape[0]] = _supports(weighted[whole], w_fine, None, err[whole])
+        new_index[local.size:, :w_fine.shape[0]] = np.arange(w_fine.shape[0])
+    return refined, out, new_index, cos_fine

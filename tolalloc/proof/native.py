@@ -29,7 +29,8 @@ from numpy.typing import NDArray
 
 from ..compiled import PendingLibrary, start_library
 
-__all__ = ["NativeProgram", "centred_support", "native_program", "start_compiling"]
+__all__ = ["NativeProgram", "centred_support", "native_program", "point_parts",
+           "point_support", "start_compiling"]
 
 # Step codes, as in the C source.
 _IN, _OUT, _ASSIGN, _NEG, _SQ, _TWICE, _SQRT, _INV, _FABS, _SIN, _COS = range(11)
@@ -277,6 +278,67 @@ int tolalloc_support(int64_t n_box, int64_t k, int64_t n, int64_t d, int64_t sha
     }
     return 0;
 }
+
+/* Support values of point zonotopes (tolalloc.proof.bounds._supports, whose numpy form is the
+   reference): out[b, kk] = (sum_j |w . g_bj|) (1 + 4 eps) + err[b] with w the direction
+   table's row index[b, kk] (or kk when index is NULL), g (N, 3, n) the weighted generators;
+   the same terms in another order, which the same rounding allowance covers. */
+int tolalloc_point_support(int64_t n_box, int64_t k, int64_t n, const double *g,
+                           const double *table, const int64_t *index, const double *err,
+                           double *out) {
+    double inflate = 1.0 + 4 * EPS;
+    for (int64_t b = 0; b < n_box; ++b) {
+        const double *gx = g + b * 3 * n, *gy = gx + n, *gz = gy + n;
+        for (int64_t kk = 0; kk < k; ++kk) {
+            const double *w = table + 3 * (index ? index[b * k + kk] : kk);
+            double wx = w[0], wy = w[1], wz = w[2], total = 0.0;
+            for (int64_t j = 0; j < n; ++j) total += fabs(wx * gx[j] + wy * gy[j] + wz * gz[j]);
+            out[b * k + kk] = total * inflate + err[b];
+        }
+    }
+    return 0;
+}
+
+/* The midpoint zonotopes of small Jacobian enclosures (tolalloc.proof.bounds._point_parts,
+   whose numpy form is the reference): from midpoints and radii (N, m) in casadi vec order
+   (entry j * n_rows + r), rows rows3 and columns cols with tolerances t (n), the weighted
+   midpoints g (N, 3, n), the radius term sum_j t_j |rad_j| and the rounding allowance
+   4 (n + 4) eps sum_j t_j |mid_j|_1, each rounded as there; flags: bit 0 an entry is not
+   finite (the outputs are then zero), bit 1 an entry is not zero. */
+int tolalloc_point_prepare(int64_t n_box, int64_t m, int64_t n_rows, int64_t n,
+                           const int64_t *rows3, const int64_t *cols, const double *t,
+                           const double *mid, const double *rad, double *g, double *rad_term,
+                           double *err, int8_t *flags) {
+    double grow = 1.0 + (double)(n + 8) * EPS, rounding = 4.0 * (double)(n + 4) * EPS;
+    for (int64_t b = 0; b < n_box; ++b) {
+        const double *mb = mid + b * m, *rb = rad + b * m;
+        double *gb = g + b * 3 * n;
+        int8_t flag = 0;
+        for (int64_t j = 0; j < n && !(flag & 1); ++j)
+            for (int64_t c = 0; c < 3; ++c) {
+                double x = mb[cols[j] * n_rows + rows3[c]], r = rb[cols[j] * n_rows + rows3[c]];
+                if (!isfinite(x) || !isfinite(r)) flag |= 1;
+                if (x != 0 || r != 0) flag |= 2;
+            }
+        double radius = 0.0, size = 0.0;
+        for (int64_t j = 0; j < n; ++j) {
+            double squares = 0.0, l1 = 0.0;
+            for (int64_t c = 0; c < 3; ++c) {
+                double x = mb[cols[j] * n_rows + rows3[c]], r = rb[cols[j] * n_rows + rows3[c]];
+                if (flag & 1) { x = 0.0; r = 0.0; }
+                squares += r * r;
+                l1 += fabs(x);
+                gb[c * n + j] = x * t[j];
+            }
+            radius += sqrt(squares) * t[j];
+            size += l1 * t[j];
+        }
+        rad_term[b] = radius * grow;
+        err[b] = rounding * size;
+        flags[b] = flag;
+    }
+    return 0;
+}
 """
 
 _LIBRARY: list[Any] = []  # [the loaded library, or None when it cannot be compiled]
@@ -313,6 +375,12 @@ def _library() -> Any:
             support = library.tolalloc_support
             support.restype = ctypes.c_int
             support.argtypes = [ctypes.c_int64] * 5 + [ctypes.c_void_p] * 13
+            point = library.tolalloc_point_support
+            point.restype = ctypes.c_int
+            point.argtypes = [ctypes.c_int64] * 3 + [ctypes.c_void_p] * 5
+            prepare = library.tolalloc_point_prepare
+            prepare.restype = ctypes.c_int
+            prepare.argtypes = [ctypes.c_int64] * 4 + [ctypes.c_void_p] * 9
         _LIBRARY.append(library)
     return _LIBRARY[0]
 
@@ -459,3 +527,68 @@ def centred_support(directions: NDArray, boxes: NDArray, parts: Sequence[NDArray
     status = library.tolalloc_support(index.size, k, n, d, int(w.shape[0] == 1),
                                       *(x.ctypes.data for x in arrays))
     return None if status else out
+
+
+def point_support(weighted: NDArray, table: NDArray, index: NDArray | None,
+                  err: NDArray) -> NDArray | None:
+    """Support values ``(N, K)`` of point zonotopes by the compiled kernel (see
+    :func:`tolalloc.proof.bounds._supports`), or None without it.
+
+    Parameters
+    ----------
+    weighted
+        ``(N, 3, n)`` generators (columns times tolerances), C contiguous.
+    table
+        ``(T, 3)`` unit directions.
+    index
+        ``(N, K)`` rows of ``table`` per zonotope, or None for all ``T`` rows for each.
+    err
+        ``(N,)`` rounding allowance added to each value.
+    """
+    library = _library()
+    if library is None:
+        return None
+    g = np.ascontiguousarray(weighted, dtype=np.float64)
+    w = np.ascontiguousarray(table, dtype=np.float64)
+    e = np.ascontiguousarray(err, dtype=np.float64)
+    k = w.shape[0] if index is None else index.shape[1]
+    rows = None if index is None else np.ascontiguousarray(index, dtype=np.int64)
+    out = np.empty((g.shape[0], k))
+    library.tolalloc_point_support(g.shape[0], k, g.shape[2], g.ctypes.data, w.ctypes.data,
+                                   None if rows is None else rows.ctypes.data, e.ctypes.data,
+                                   out.ctypes.data)
+    return out
+
+
+def point_parts(midpoint: NDArray, radius: NDArray, n_rows: int, rows3: NDArray,
+                columns: NDArray, t: NDArray) -> tuple[NDArray, ...] | None:
+    """The midpoint zonotopes of :func:`tolalloc.proof.bounds._point_parts` by the compiled
+    kernel, or None without it: ``weighted (N, 3, n)``, ``rad_term (N,)``, ``err (N,)``,
+    ``finite (N,)`` and ``nonzero (N,)``.
+
+    Parameters
+    ----------
+    midpoint, radius
+        ``(N, m)`` midpoint-radius enclosures of ``vec(J)`` (``m = n_cols * n_rows``).
+    rows3, columns
+        The vector's three rows and the columns with a positive tolerance.
+    t
+        ``(n,)`` those columns' tolerances.
+    """
+    library = _library()
+    if library is None:
+        return None
+    lo = np.ascontiguousarray(midpoint, dtype=np.float64)
+    hi = np.ascontiguousarray(radius, dtype=np.float64)
+    rows = np.ascontiguousarray(rows3, dtype=np.int64)
+    cols = np.ascontiguousarray(columns, dtype=np.int64)
+    tt = np.ascontiguousarray(t, dtype=np.float64)
+    n_box, n = lo.shape[0], cols.size
+    g = np.empty((n_box, 3, n))
+    rad_term, err = np.empty(n_box), np.empty(n_box)
+    flags = np.empty(n_box, dtype=np.int8)
+    library.tolalloc_point_prepare(n_box, lo.shape[1], n_rows, n, rows.ctypes.data,
+                                   cols.ctypes.data, tt.ctypes.data, lo.ctypes.data,
+                                   hi.ctypes.data, g.ctypes.data, rad_term.ctypes.data,
+                                   err.ctypes.data, flags.ctypes.data)
+    return g, rad_term, err, (flags & 1) == 0, (flags & 2) != 0
