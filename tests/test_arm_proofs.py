@@ -125,3 +125,26 @@ def test_a_propagation_that_misses_its_room_still_bounds_the_worst_case(monkeypa
     assert alone.method == "branch and bound"
     assert sampled <= proven.bound < alone.bound
     assert proven.bound <= 1.05 * sampled
+
+
+def test_the_six_joint_arms_tool_point_is_proven_to_violate_within_one_percent():
+    # The polygon-vertex bounds (tolalloc.proof.polygons): the baseline's largest tool-point
+    # error is bracketed within 1 %, and it is above the limit at a genuine pose whose exact
+    # worst case (the exact zonotope length) the test evaluates again.
+    from tolalloc.certification import converged
+
+    problem = loads_problem((ROOT / "problems" / "six_joint_arm.toml").read_text())
+    result = analyze(problem)
+    line = next(r for r in result.results if r.requirement is not None
+                and r.component.output == "tool_point")
+    assert line.proof is not None and line.proof.method == "branch and bound"
+    assert converged(line.bound, line.worst_case, line.limit)
+    assert line.bound <= 1.01 * line.worst_case
+    assert not result.certified and not line.certified
+    model = error_model(problem)
+    box = WorkspaceBox.of(problem)
+    pose = np.asarray(line.at, dtype=float)
+    exact = component_values(model, model.jacobian(box.points(pose[None, :])),
+                             baseline_tolerances(problem), [line.component], "worst-case")
+    assert exact[0, 0] > line.limit
+    assert exact[0, 0] >= line.worst_case * (1 - 1e-9)

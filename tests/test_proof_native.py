@@ -243,6 +243,43 @@ def test_compiled_support_bounds_equal_the_numpy_form(n: int, d: int, k: int,
     assert np.array_equal(support(w, chosen), compiled)  # what the bounds use
 
 
+@pytest.mark.parametrize(("n", "rows", "shared"), [(24, 3, True), (111, 6, False), (1, 3, True)])
+def test_compiled_point_zonotopes_equal_the_numpy_form(monkeypatch: pytest.MonkeyPatch, n: int,
+                                                       rows: int, shared: bool) -> None:
+    """The midpoint zonotopes and their support values at vertex enclosures
+    (tolalloc.proof.bounds._point_parts, _supports): the compiled kernels sum the same terms in
+    another order within the same allowances, and the refined bounds agree to a few ulps."""
+    from tolalloc.proof import bounds
+
+    rng = np.random.default_rng(n + rows)
+    mid = rng.normal(size=(300, n * rows))
+    mid[:5] = 0.0  # zonotopes without a non-zero entry
+    rad = np.abs(rng.normal(size=mid.shape)) * 1e-9
+    mid[7, -1] = np.inf  # an unbounded enclosure
+    t = np.abs(rng.normal(size=n))
+    rows3 = np.array([0, 1, rows - 1]) if rows > 3 else np.arange(3)
+    columns = np.arange(n)
+    compiled = native.point_parts(mid, rad, rows, rows3, columns, t)
+    assert compiled is not None
+    monkeypatch.setattr(bounds, "point_parts", lambda *args: None)
+    reference = bounds._point_parts(mid, rad, rows, rows3, columns, t)
+    for got, want in zip(compiled, reference, strict=True):
+        np.testing.assert_allclose(got, want, rtol=1e-13, atol=0)
+    weighted, _, err, _, _ = reference
+    table, _ = bounds.direction_grid(4)
+    index = None if shared else rng.integers(0, table.shape[0], size=(300, 17))
+    got = native.point_support(weighted, table, index, err)
+    monkeypatch.setattr(bounds, "point_support", lambda *args: None)
+    want = bounds._supports(weighted, table, index, err)
+    # A support value near zero comes from cancelling products: the orders differ by
+    # rounding there, within the allowance err that both add.
+    np.testing.assert_allclose(got, want, rtol=1e-13, atol=float(err.max()))
+    numpy_bounds = bounds.vector_worst_case_bounds_refined(mid, rad, t, rows3)
+    monkeypatch.undo()
+    np.testing.assert_allclose(bounds.vector_worst_case_bounds_refined(mid, rad, t, rows3),
+                               numpy_bounds, rtol=1e-13, atol=0)
+
+
 def test_directories_that_stopped_processes_left_are_removed(monkeypatch: pytest.MonkeyPatch,
                                                              tmp_path) -> None:
     """A process killed while it compiles (SIGKILL, or a worker terminated) cannot clean up:
