@@ -219,9 +219,14 @@ def _brute_force(model, box, tolerances, targets, points) -> np.ndarray:
     return np.array(out)
 
 
-def test_vertex_bounds_hold_against_brute_force_on_small_boxes():
+def test_vertex_bounds_hold_against_brute_force_on_small_boxes(monkeypatch):
+    from tolalloc import certification
     from tolalloc.certification import _OutputProof
     from tolalloc.measures import Target
+
+    monkeypatch.setattr(certification, "POLYGON_AFTER_BOXES", 0)  # vertices from the start
+    monkeypatch.setattr(_OutputProof, "_centred_bounds",
+                        _infinite_centred_bounds)  # the vertex bounds alone
 
     problem = loads_problem(SPATIAL_ARM)
     model = error_model(problem)
@@ -257,6 +262,11 @@ def test_vertex_bounds_hold_against_brute_force_on_small_boxes():
             assert np.all(refined[0] >= sampled), (size, b, refined[0], sampled)
             if size <= 0.01:  # second order: tight on small boxes
                 assert np.all(refined[0] <= level), (refined[0], sampled)
+
+
+def _infinite_centred_bounds(self, lower, upper, levels):
+    n = lower.shape[0]
+    return np.full((n, len(self.targets)), np.inf), None, np.zeros(lower.shape)
 
 
 def _component(model, name):

@@ -107,6 +107,9 @@ POLYGON_MAX_VARIABLES = 7
 #: sub-arcs are chosen for it (:func:`~tolalloc.proof.polygons.choose_pieces`), since finer
 #: polygons cost fewer vertices than splitting the box for the same excess.
 POLYGON_EXCESS = 0.005
+#: Boxes a search bounds by the centred forms alone before it also takes polygon vertices:
+#: the easy proofs (a few hundred boxes) end before, at the cost they had.
+POLYGON_AFTER_BOXES = 2048
 #: Share of the room between a box's centre value and the level its polygons may take.
 POLYGON_SHARE = 0.5
 #: Polygon vertex combinations times the block's columns one search may bound (a vertex costs
@@ -274,11 +277,10 @@ class CachedEnclosure:
 
     def __init__(self, enclosure: JacobianEnclosure, budget: ByteBudget,
                  vector_rows: Sequence[tuple[int, ...]] = (), *,
-                 polygons: PolygonEnclosure | None = None) -> None:
+                 restricted: Any = None) -> None:
         self.enclosure = enclosure
-        #: The block's enclosures at polygon vertices, when it is multiaffine in its lifted
-        #: motion variables (:func:`~tolalloc.proof.lifting.lift_angles`), else None.
-        self.polygons = polygons
+        self._restricted = restricted  # the block's function of its motion variables
+        self._polygons: PolygonEnclosure | None = None
         self.budget = budget
         self.vector_rows = [tuple(rows) for rows in vector_rows]
         self.index: dict[bytes, int] = {}
@@ -286,6 +288,16 @@ class CachedEnclosure:
         self.size = 0
         self.hits = 0
         self.misses = 0
+
+    @property
+    def polygons(self) -> PolygonEnclosure | None:
+        """The block's enclosures at polygon vertices, when it is multiaffine in its lifted
+        motion variables (:func:`~tolalloc.proof.lifting.lift_angles`), else None; made when
+        first asked for (most proofs never need them)."""
+        if self._restricted is not None:
+            self._polygons = polygon_enclosure(self._restricted)
+            self._restricted = None
+        return self._polygons
 
     def _lookup(self, lower: NDArray, upper: NDArray) -> tuple[list[bytes], NDArray]:
         """The boxes' keys (one bytes object each) and their rows in the store (-1: not kept)."""
@@ -527,7 +539,7 @@ def block_enclosure(
             enclosure = CachedEnclosure(
                 JacobianEnclosure(restricted, len(columns),
                                   second_order=len(dependencies) <= SECOND_ORDER_MAX_VARIABLES),
-                cache.budget, vector_rows, polygons=polygon_enclosure(restricted))
+                cache.budget, vector_rows, restricted=restricted)
         found = (dependencies, enclosure)
         cache.blocks.put(key, found)
     return found
@@ -810,8 +822,9 @@ class _OutputProof:
         self.cover_key = CoverKey(tuple(self.rows), tuple(self.columns), box.key,
                                   tuple(self.targets))
         self.cache = proof_cache(model)
-        #: Polygon vertex combinations bounded so far (see :data:`POLYGON_WORK_BUDGET`).
-        self.vertices = 0
+        #: Polygon vertex combinations bounded so far (see :data:`POLYGON_WORK_BUDGET`), and
+        #: boxes (see :data:`POLYGON_AFTER_BOXES`).
+        self.vertices = self.boxes = 0
 
     # -- the two callbacks of the branch and bound -------------------------------------------
 
@@ -826,9 +839,13 @@ class _OutputProof:
         spent, the boxes whose centred bounds do not retire them get the polygon bounds too
         (the smaller of the two holds) and their spread is the polygons' estimated excess."""
         bounds, slopes, spread = self._centred_bounds(box_lower, box_upper, levels)
+        self.boxes += box_lower.shape[0]
+        if self.boxes <= POLYGON_AFTER_BOXES or (
+                self.vertices * len(self.columns) >= POLYGON_WORK_BUDGET):
+            return bounds, slopes, spread
         assert self.enclosure is not None
         polygons = self.enclosure.polygons
-        if polygons is None or self.vertices * len(self.columns) >= POLYGON_WORK_BUDGET:
+        if polygons is None:
             return bounds, slopes, spread
         open_boxes = np.flatnonzero(np.any(bounds > levels[None, :], axis=1))
         if open_boxes.size:
@@ -1011,7 +1028,7 @@ class _OutputProof:
                           start: Any, pruned: Any
                           ) -> tuple[list[CertifiedMaximum], list[tuple[NDArray, ...]]]:
         record: list[tuple[NDArray, NDArray, NDArray]] = []
-        self.vertices = 0  # each search has its own polygon budget
+        self.vertices = self.boxes = 0  # each search has its own polygon budget
         dependencies = self.dependencies
         result = certified_maxima(
             self.interval_bounds, self.point_values, self.box.lower[dependencies],
