@@ -349,3 +349,22 @@ def test_proofs_on_random_chains_hold_against_dense_sampling(seed, joints, conve
     assert converged(line.bound, line.worst_case, line.limit)  # these ranges are proven
     assert line.bound - largest <= RELATIVE_TOLERANCE * largest * (1 + 1e-9), (
         line.bound, largest)
+
+
+def test_the_pads_hold_the_exact_vertices_of_wide_sub_arcs():
+    # A sub-arc near pi puts its tangent vertex far out (sec h ~ 100): the pad must grow with
+    # it. Reference: the vertices in extended precision (numpy longdouble, 64-bit mantissa).
+    if np.finfo(np.longdouble).eps > 1e-18:
+        pytest.skip("no extended precision on this platform")
+    lower, upper = -1.3, -1.3 + 0.99 * np.pi
+    points, pads = polygon_vertices(np.array([[lower]]), np.array([[upper]]), ("angle",),
+                                    np.array([1]))
+    lo, hi = np.longdouble(lower), np.longdouble(upper)
+    half = (hi - lo) / 2
+    middle = lo + half
+    exact = np.array([[np.cos(lo), np.sin(lo)], [np.cos(hi), np.sin(hi)],
+                      [np.cos(middle) / np.cos(half), np.sin(middle) / np.cos(half)]])
+    assert 1 / np.cos(half) > 60
+    assert np.all(np.abs(points[0].astype(np.longdouble) - exact) <= pads[0])
+    # The pad of the far vertex is far above its rounding error, and grew with it.
+    assert pads[0][2, 0] > 60 * pads[0][0, 0]

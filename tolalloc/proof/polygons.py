@@ -37,10 +37,10 @@ from .rounding import FloatArray, _mid_rad
 __all__ = ["PolygonEnclosure", "arc_pieces", "choose_pieces", "polygon_excess",
            "polygon_vertices"]
 
-#: Absolute half width of the box around each computed angle vertex, per unit of
-#: ``1 + |lower| + |upper|`` [-]: the computed vertices differ from the exact polygon's by a few
-#: rounding errors of the angles (``~4 eps (|lower| + |upper|)``), of ``cos``/``sin`` and of
-#: ``sec h``, far below it.
+#: Half width of the box around each computed angle vertex, per unit of ``1 + |lower| +
+#: |upper|`` and of the vertex's size (at least 1) [-]: the computed vertices differ from the
+#: exact polygon's by a few rounding errors of the angles (``~4 eps (|lower| + |upper|)``), of
+#: ``cos``/``sin`` and of ``sec h``, each times the vertex's radius: far below it.
 VERTEX_PAD = 1e-13
 #: Largest sub-arc of a polygon [rad]: below pi (the tangents at its ends must meet), with room.
 MAX_SUB_ARC = 0.999 * math.pi
@@ -89,9 +89,11 @@ def polygon_vertices(lower: FloatArray, upper: FloatArray, kinds: tuple[str | No
     for k, kind in enumerate(kinds):
         if kind == ANGLE:
             vertices = _arc_vertices(lower[:, k], upper[:, k], int(pieces[k]))
-            pad = VERTEX_PAD * (1.0 + np.abs(lower[:, k]) + np.abs(upper[:, k]))
-            per_variable.append((vertices, np.broadcast_to(pad[:, None, None],
-                                                           vertices.shape)))
+            scale = 1.0 + np.abs(lower[:, k]) + np.abs(upper[:, k])
+            # The errors grow with a vertex's radius (sec h: large for sub-arcs near pi).
+            radius = np.maximum(np.abs(vertices).max(axis=2, keepdims=True), 1.0)
+            pad = VERTEX_PAD * scale[:, None, None] * radius
+            per_variable.append((vertices, np.broadcast_to(pad, vertices.shape)))
         elif kind == LINEAR:
             vertices = np.stack([lower[:, k], upper[:, k]], axis=1)[:, :, None]
             per_variable.append((vertices, np.zeros_like(vertices)))
