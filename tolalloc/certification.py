@@ -791,6 +791,13 @@ def _reusable(
     )
 
 
+def _rss_bounds(magnitude: NDArray, weights: NDArray) -> NDArray:
+    """Proven bounds ``(N,)`` of a root sum square from bounds ``(N, rows, n)`` of the
+    magnitudes of its sensitivities and the tolerances ``weights`` ``(n,)``, rounded up."""
+    terms = magnitude * weights
+    return np.sqrt(np.sum(terms * terms, axis=(1, 2)) * (1 + 1e-12)) * (1 + 1e-12)
+
+
 class _OutputProof:
     """The proof of several targets of one output, sharing one box tree.
 
@@ -867,10 +874,9 @@ class _OutputProof:
                            self.weights) * centred.radius
         for k, (target, local_rows) in enumerate(zip(self.targets, self.local, strict=True)):
             if target.method == "rss":
-                magnitude = np.maximum(np.abs(centred.box_lower[:, local_rows]),
-                                       np.abs(centred.box_upper[:, local_rows])) * self.weights
-                squares = np.sum(magnitude * magnitude, axis=(1, 2)) * (1 + 1e-12)
-                bounds[:, k] = np.sqrt(squares) * (1 + 1e-12)
+                bounds[:, k] = _rss_bounds(np.maximum(np.abs(centred.box_lower[:, local_rows]),
+                                                      np.abs(centred.box_upper[:, local_rows])),
+                                           self.weights)
             elif target.component.is_vector:
                 bounds[:, k] = vector_worst_case_bounds_centred(
                     centred, self.weights, local_rows, enough=levels[k])
@@ -904,11 +910,10 @@ class _OutputProof:
             magnitude = np.where(np.isnan(magnitude), np.inf, magnitude)
             for k, (target, local_rows) in enumerate(zip(self.targets, self.local,
                                                          strict=True)):
-                if target.method == "rss":
+                if target.method == "rss":  # vec order: (vertices, columns, rows)
                     size = magnitude.reshape(magnitude.shape[0], -1, len(self.rows))
-                    terms = size[:, :, local_rows] * self.weights[None, :, None]
-                    values = np.sqrt(np.sum(terms * terms, axis=(1, 2))
-                                     * (1 + 1e-12)) * (1 + 1e-12)
+                    values = _rss_bounds(size[:, :, local_rows].transpose(0, 2, 1),
+                                         self.weights)
                 elif target.component.is_vector:
                     values = vector_worst_case_bounds_refined(j_mid, j_rad, self.weights,
                                                               local_rows, enough=levels[k])

@@ -696,18 +696,22 @@ def _supports(weighted: FloatArray, table: FloatArray, index: NDArray[np.intp] |
     return out * (1.0 + 4 * _EPS) + err[:, None]
 
 
-def _ascent_length(weighted: FloatArray, start: FloatArray) -> FloatArray:
-    """A length of each zonotope, rounded down: two ascent steps from ``start`` ``(N, 3)``
-    (signs of the generators along it, then along the vertex found)."""
-    w = start
-    length = np.zeros(weighted.shape[0])
-    for _ in range(2):
-        signs = np.where(np.einsum("nc,ncj->nj", w, weighted) >= 0, 1.0, -1.0)
-        vertex = np.einsum("ncj,nj->nc", weighted, signs)
+def _ascend(generators: FloatArray, direction: FloatArray, steps: int
+            ) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Monotone ascent towards a longest vector of zonotopes ``sum_j s_j g_j`` (generators
+    ``(N, R, n)``) from unit directions ``(N, R)``: ``steps`` times the signs of the generators
+    along the direction, then the direction of the vertex found. The last direction and
+    signs, and the largest length ``(N,)`` of the vertices found (genuine lengths, as computed:
+    not rounded down)."""
+    largest = np.zeros(generators.shape[0])
+    signs = np.ones((generators.shape[0], generators.shape[2]))
+    for _ in range(steps):
+        signs = np.where(np.einsum("nc,ncj->nj", direction, generators) >= 0, 1.0, -1.0)
+        vertex = np.einsum("ncj,nj->nc", generators, signs)
         size = np.sqrt(np.einsum("nc,nc->n", vertex, vertex))
-        length = np.maximum(length, size * (1.0 - 1e-12))
-        w = vertex / np.where(size > 0, size, 1.0)[:, None]
-    return length
+        largest = np.maximum(largest, size)
+        direction = vertex / np.where(size > 0, size, 1.0)[:, None]
+    return direction, signs, largest
 
 
 def _refined_longest(weighted: FloatArray, err: FloatArray,
@@ -718,7 +722,7 @@ def _refined_longest(weighted: FloatArray, err: FloatArray,
     index = np.broadcast_to(np.arange(grid.shape[0]), values.shape)
     best = values.argmax(axis=1)
     bound = values[np.arange(values.shape[0]), best] / cos_theta
-    length = _ascent_length(weighted, grid[best])
+    length = _ascend(weighted, grid[best], 2)[2] * (1.0 - 1e-12)  # rounded down
     active = np.arange(weighted.shape[0])
     for coarse, fine in itertools.pairwise(REFINED_SUBDIVISIONS):
         if level is not None:

@@ -341,6 +341,9 @@ int tolalloc_point_prepare(int64_t n_box, int64_t m, int64_t n_rows, int64_t n,
 }
 """
 
+#: The kernels of the C source: leading int64 sizes, then pointers.
+_KERNELS = {"tolalloc_run": (6, 7), "tolalloc_support": (5, 13),
+            "tolalloc_point_support": (3, 5), "tolalloc_point_prepare": (4, 9)}
 _LIBRARY: list[Any] = []  # [the loaded library, or None when it cannot be compiled]
 _PENDING: dict[int, PendingLibrary | None] = {}  # process id -> its compilation, once started
 
@@ -369,18 +372,10 @@ def _library() -> Any:
         pending = _PENDING[os.getpid()]
         library = None if pending is None else pending.result()
         if library is not None:
-            function = library.tolalloc_run
-            function.restype = ctypes.c_int
-            function.argtypes = [ctypes.c_int64] * 6 + [ctypes.c_void_p] * 7
-            support = library.tolalloc_support
-            support.restype = ctypes.c_int
-            support.argtypes = [ctypes.c_int64] * 5 + [ctypes.c_void_p] * 13
-            point = library.tolalloc_point_support
-            point.restype = ctypes.c_int
-            point.argtypes = [ctypes.c_int64] * 3 + [ctypes.c_void_p] * 5
-            prepare = library.tolalloc_point_prepare
-            prepare.restype = ctypes.c_int
-            prepare.argtypes = [ctypes.c_int64] * 4 + [ctypes.c_void_p] * 9
+            for name, (sizes, pointers) in _KERNELS.items():
+                kernel = getattr(library, name)
+                kernel.restype = ctypes.c_int
+                kernel.argtypes = [ctypes.c_int64] * sizes + [ctypes.c_void_p] * pointers
         _LIBRARY.append(library)
     return _LIBRARY[0]
 

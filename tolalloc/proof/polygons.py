@@ -30,6 +30,7 @@ from collections.abc import Iterator
 import numpy as np
 from numpy.typing import NDArray
 
+from .bounds import _ascend
 from .intervals import IntervalFunction
 from .lifting import ANGLE, LINEAR, Lifted
 from .rounding import FloatArray, _mid_rad
@@ -222,16 +223,11 @@ class PolygonEnclosure:
 
 def _longest(generators: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Unit direction ``(N, R)`` and signs ``(N, n)`` of a long vector of each zonotope
-    ``sum_j s_j g_j`` (generators ``(N, n, R)``): a few ascent steps from the longest
-    generator."""
+    ``sum_j s_j g_j`` (generators ``(N, n, R)``): four ascent steps (:func:`_ascend`) from the
+    longest generator."""
     size = np.einsum("njr,njr->nj", generators, generators)
-    direction = generators[np.arange(generators.shape[0]), size.argmax(axis=1)]
-    signs = np.ones(generators.shape[:2])
-    for _ in range(4):
-        signs = np.where(np.einsum("njr,nr->nj", generators, direction) >= 0, 1.0, -1.0)
-        vertex = np.einsum("njr,nj->nr", generators, signs)
-        length = np.sqrt(np.einsum("nr,nr->n", vertex, vertex))
-        direction = vertex / np.where(length > 0, length, 1.0)[:, None]
+    start = generators[np.arange(generators.shape[0]), size.argmax(axis=1)]
+    direction, signs, _ = _ascend(generators.transpose(0, 2, 1), start, 4)
     return direction, signs
 
 
