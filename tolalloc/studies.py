@@ -1025,6 +1025,7 @@ def _run_local(study: Study, pending: Sequence[Case], jobs: int,
 def _stop(pool: Any) -> None:
     """Stop a pool now: cancel what has not started, terminate our worker processes."""
     processes = list(getattr(pool, "_processes", {}).values() or [])
+    manager = getattr(pool, "_executor_manager_thread", None)
     pool.shutdown(wait=False, cancel_futures=True)
     for process in processes:
         with contextlib.suppress(Exception):
@@ -1032,6 +1033,10 @@ def _stop(pool: Any) -> None:
     for process in processes:
         with contextlib.suppress(Exception):
             process.join(5)
+    if manager is not None:
+        # Python 3.11's exit handler wakes the pool's manager thread through a pipe that
+        # thread closes without a lock (EBADF traceback at exit): let it finish first.
+        manager.join(10)
 
 
 #: Protocols of a Dask scheduler address (``inproc`` is an in-process cluster's).
