@@ -623,6 +623,33 @@ def test_box_limit_gives_a_valid_but_unconverged_bound() -> None:
     assert result.gap > result.tolerance
 
 
+def test_a_search_told_where_to_stop_stops_there_with_a_proven_bound() -> None:
+    """``stop_above``: once a value above it is found the objective's search ends (what an
+    allocation needs from a proof that finds a violation); the bound still covers the
+    maximum (dense sampling), the search takes fewer boxes than the search to convergence."""
+    fun, t = planar_arm()
+    f_int = IntervalFunction(fun)
+    lo, hi = PLANAR_BOX
+    objective = scalar_objective(fun, t, 0)
+    true_max, _ = reference_maximum(objective, lo, hi)
+
+    def bound(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return scalar_worst_case_bounds(*f_int(a, b), t, [0])
+
+    def values(x: np.ndarray) -> np.ndarray:
+        return objective(x)[:, None]
+
+    full = certified_maxima(bound, values, lo, hi, relative_tolerance=1e-4, batch=8)[0]
+    stopped = certified_maxima(bound, values, lo, hi, relative_tolerance=1e-4, batch=8,
+                               stop_above=[0.5 * true_max])[0]
+    assert full.converged and stopped.best_value > 0.5 * true_max
+    assert stopped.boxes < full.boxes
+    assert stopped.bound >= true_max * (1 - 1e-9)
+    never = certified_maxima(bound, values, lo, hi, relative_tolerance=1e-4, batch=8,
+                             stop_above=[np.inf])[0]
+    assert never.boxes == full.boxes and never.bound == full.bound
+
+
 def test_a_given_incumbent_is_kept_when_nothing_better_is_found() -> None:
     fun, t = planar_arm()
     f_int = IntervalFunction(fun)

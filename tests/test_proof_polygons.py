@@ -264,6 +264,45 @@ def test_vertex_bounds_hold_against_brute_force_on_small_boxes(monkeypatch):
                 assert np.all(refined[0] <= level), (refined[0], sampled)
 
 
+def test_one_call_of_many_boxes_keeps_within_the_vertex_budget(monkeypatch):
+    """A warm start bounds thousands of boxes in one call: the polygon vertices stop at the
+    budget (the first boxes that fit get them, the others keep the centred bounds, here
+    infinite), and a call after the budget is spent takes none."""
+    from tolalloc import certification
+    from tolalloc.certification import _OutputProof
+    from tolalloc.measures import Target
+
+    monkeypatch.setattr(certification, "POLYGON_AFTER_BOXES", 0)
+    monkeypatch.setattr(_OutputProof, "_centred_bounds", _infinite_centred_bounds)
+    problem = loads_problem(SPATIAL_ARM)
+    model = error_model(problem)
+    box = WorkspaceBox.of(problem)
+    targets = [Target(_component(model, "norm"), "worst-case")]
+    incumbent = {t: (0.0, box.nominal_pose.copy()) for t in targets}
+    proof = _OutputProof(model, box, baseline_tolerances(problem), targets, incumbent, {},
+                         0.01, 1000)
+    polygons = proof.enclosure.polygons
+    assert polygons is not None
+    lo0, hi0 = box.lower[proof.dependencies], box.upper[proof.dependencies]
+    lower = np.repeat(lo0[None, :], 10, axis=0)
+    upper = lo0 + (hi0 - lo0) * np.linspace(0.05, 0.5, 10)[:, None]
+    each = []
+    for b in range(10):  # each box's vertices, bounded alone
+        proof.vertices = 0
+        proof.interval_bounds(lower[b:b + 1], upper[b:b + 1], np.array([-np.inf]))
+        each.append(proof.vertices)
+    assert all(count > 1 for count in each)
+    proof.vertices = 0
+    budget = int(sum(each[:3])) * len(proof.columns)
+    monkeypatch.setattr(certification, "POLYGON_WORK_BUDGET", budget)
+    bounds, _, _ = proof.interval_bounds(lower, upper, np.array([-np.inf]))
+    taken = np.isfinite(bounds[:, 0])
+    np.testing.assert_array_equal(taken, np.arange(10) < 3)
+    assert proof.vertices * len(proof.columns) <= budget
+    again, _, _ = proof.interval_bounds(lower, upper, np.array([-np.inf]))
+    assert np.all(np.isinf(again))
+
+
 def _infinite_centred_bounds(self, lower, upper, levels):
     n = lower.shape[0]
     return np.full((n, len(self.targets)), np.inf), None, np.zeros(lower.shape)

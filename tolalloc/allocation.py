@@ -416,8 +416,11 @@ def _certify(problem: Problem, oracle: RequirementOracle, mode: Mode, found: _Al
     """Prove the requirements; while a proof finds a violation, add its cut and exchange
     again."""
     active = list(found.exchange.cuts)
-    for _ in range(max_rounds):
-        proven = prove(oracle.model, oracle.box, found.tolerances, found.lines)
+    for round_ in range(max_rounds):
+        # A violation found ends that search (its pose is what the next round needs), but on
+        # the last round, whose bounds are the answer's.
+        proven = prove(oracle.model, oracle.box, found.tolerances, found.lines,
+                       stop_at_violation=round_ < max_rounds - 1)
         found.lines = proven.lines
         if not proven.violations:
             break

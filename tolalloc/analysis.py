@@ -467,8 +467,10 @@ class ProvenResults:
 
 
 def prove(model: ErrorModel, box: WorkspaceBox, tolerances: NDArray,
-          lines: Sequence[ComponentResult]) -> ProvenResults:
-    """The lines with a proven bound each (:func:`tolalloc.certification.certify`).
+          lines: Sequence[ComponentResult], *, stop_at_violation: bool = False
+          ) -> ProvenResults:
+    """The lines with a proven bound each (:func:`tolalloc.certification.certify`; see there
+    for ``stop_at_violation``).
 
     A line whose proof found a larger value than the search gets that value and its pose.
     Closed loops are not proven (:data:`tolalloc.closure.NOT_PROVEN`): their lines are kept
@@ -476,7 +478,8 @@ def prove(model: ErrorModel, box: WorkspaceBox, tolerances: NDArray,
     """
     if model.closure is not None:
         return ProvenResults(list(lines), [])
-    certification = certify(model, box, tolerances, [line.proof_line() for line in lines])
+    certification = certify(model, box, tolerances, [line.proof_line() for line in lines],
+                            stop_at_violation=stop_at_violation)
     proven = [line.with_proof(p)
               for line, p in zip(lines, certification.lines, strict=True)]
     return ProvenResults(proven, list(certification.violations))

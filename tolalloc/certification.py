@@ -30,7 +30,9 @@ it changes what is proven.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
@@ -39,7 +41,7 @@ from numpy.typing import NDArray
 
 from .caches import BoundedTable, ByteBudget, PerModel
 from .errormodel import ErrorModel, WorkspaceBox
-from .limits import meets
+from .limits import meets, violation_level
 from .measures import Target, component_values
 from .progress import report
 from .proof import (
@@ -103,14 +105,15 @@ EPS = float(np.finfo(np.float64).eps)
 #: Blocks of at most this many motion variables are bounded at polygon vertices when they are
 #: multiaffine (``3^d`` vertex combinations per box at least).
 POLYGON_MAX_VARIABLES = 7
-#: Estimated excess a box's polygons may add to its bound, as a share of the level [-]: their
-#: sub-arcs are chosen for it (:func:`~tolalloc.proof.polygons.choose_pieces`), since finer
-#: polygons cost fewer vertices than splitting the box for the same excess.
-POLYGON_EXCESS = 0.005
 #: Boxes a search bounds by the centred forms alone before it also takes polygon vertices:
 #: the easy proofs (a few hundred boxes) end before, at the cost they had.
 POLYGON_AFTER_BOXES = 2048
-#: Share of the room between a box's centre value and the level its polygons may take.
+#: Share of the room a box's polygons may add to its bound as estimated excess: of the
+#: search's room between the best value and the level, or, when larger, of the room between
+#: the box's centre value and the level. Their sub-arcs are chosen for it
+#: (:func:`~tolalloc.proof.polygons.choose_pieces`), since finer polygons cost fewer vertices
+#: than splitting the box for the same excess; a search towards a limit with little room gets
+#: finer polygons near the top.
 POLYGON_SHARE = 0.5
 #: Polygon vertex combinations times the block's columns one search may bound (a vertex costs
 #: about 0.2 us per column: 2.5 million vertices of the six-joint arm's 24 columns take about
@@ -119,6 +122,8 @@ POLYGON_SHARE = 0.5
 #: the proof's time stays bounded (a seven-axis arm's whole workspace would take hours of
 #: vertices).
 POLYGON_WORK_BUDGET = 60_000_000
+#: Threads that bound polygon vertices at most (one per CPU up to this).
+POLYGON_THREADS = 8
 #: Largest number of polygon vertex combinations per box.
 POLYGON_MAX_VERTICES = 4096
 MAX_COVER_BYTES = 64e6  #: Largest cover kept per group of components (see :class:`Cover`). [bytes]
@@ -241,6 +246,10 @@ class ProofCache:
     budget: ByteBudget = field(default_factory=lambda: ByteBudget(ENCLOSURE_CACHE_BYTES))
     #: Proofs made (not reused) so far.
     proofs_made: int = 0
+    #: The blocks (cover keys) whose proofs needed polygon vertices: hard, so that a proof of
+    #: one whose limit lies within the stopping rule's room aims at the limit at once.
+    vertex_blocks: BoundedTable[CoverKey, bool] = field(
+        default_factory=lambda: BoundedTable(MAX_COVERS))
 
 
 _CACHES: PerModel[ProofCache] = PerModel(ProofCache)
@@ -411,6 +420,8 @@ class Cover:
     #: Boxes the last proof afresh of the block took: a warm start with more boxes to search
     #: again than this is not worth it.
     fresh_boxes: int = 0
+    #: Whether that proof needed polygon vertices (then the next proof starts afresh).
+    vertex_bounded: bool = False
 
     @property
     def nbytes(self) -> int:
@@ -420,7 +431,8 @@ class Cover:
     @classmethod
     def build(cls, enclosure: CachedEnclosure, local: Sequence[Sequence[int]],
               targets: Sequence[Target], weights: NDArray, lower: NDArray,
-              upper: NDArray, bounds: NDArray, *, fresh_boxes: int) -> Cover:
+              upper: NDArray, bounds: NDArray, *, fresh_boxes: int,
+              vertex_bounded: bool) -> Cover:
         box_lower, box_upper = enclosure.natural(lower, upper)
         magnitude = np.maximum(np.abs(box_lower), np.abs(box_upper))
         terms = np.empty((lower.shape[0], len(targets), weights.size))
@@ -430,7 +442,7 @@ class Cover:
             else:  # a column's length bounds its share of a vector or of a root sum square
                 terms[:, k] = np.sqrt(np.sum(magnitude[:, rows] ** 2, axis=1)) * (1 + 1e-12)
         terms = np.where(np.isnan(terms), np.inf, terms)
-        return cls(lower, upper, bounds, terms, weights.copy(), fresh_boxes)
+        return cls(lower, upper, bounds, terms, weights.copy(), fresh_boxes, vertex_bounded)
 
     def carried(self, weights: NDArray) -> NDArray:
         """Proven bounds ``(L, K)`` under other tolerances ``weights``."""
@@ -448,7 +460,7 @@ class Cover:
     def subset(self, keep: NDArray, bounds: NDArray, weights: NDArray) -> Cover:
         """The boxes ``keep`` with their bounds under ``weights``."""
         return Cover(self.lower[keep], self.upper[keep], bounds, self.terms[keep],
-                      weights.copy(), self.fresh_boxes)
+                      weights.copy(), self.fresh_boxes, self.vertex_bounded)
 
     def join(self, other: Cover) -> Cover:
         """Both covers' boxes (bounds under the same tolerances)."""
@@ -456,7 +468,7 @@ class Cover:
                       np.concatenate([self.upper, other.upper]),
                       np.concatenate([self.bounds, other.bounds]),
                       np.concatenate([self.terms, other.terms]), other.weights,
-                      other.fresh_boxes)
+                      other.fresh_boxes, self.vertex_bounded or other.vertex_bounded)
 
 
 
@@ -556,6 +568,7 @@ def certify(
     *,
     relative_tolerance: float = RELATIVE_TOLERANCE,
     max_boxes: int = MAX_BOXES,
+    stop_at_violation: bool = False,
 ) -> Certification:
     """Prove an upper bound of every line's worst case over the whole workspace box.
 
@@ -577,6 +590,10 @@ def certify(
         value found (of the value, without a limit) above that value. [-]
     max_boxes
         Box budget per output.
+    stop_at_violation
+        Stop a line's search once it has found a value beyond the line's limit (what an
+        allocation needs to add that pose and allocate again): its bound is still proven,
+        but not converged, and the proof is not kept for reuse.
 
     Returns
     -------
@@ -608,7 +625,7 @@ def certify(
             found = {t: f.copy("reused") for t, f in kept.items()}
         else:
             found = _prove(model, box, tolerances, targets, incumbent, limits,
-                           relative_tolerance, max_boxes)
+                           relative_tolerance, max_boxes, stop_at_violation)
             cache.proofs_made += 1
             cache.proofs.put(key, {t: f.copy() for t, f in found.items()})
         for k, line in zip(members, group, strict=True):
@@ -625,7 +642,7 @@ def certify(
 
 def _prove(model: ErrorModel, box: WorkspaceBox, tolerances: NDArray, targets: list[Target],
            incumbent: dict[Target, tuple[float, NDArray]], limits: dict[Target, float],
-           relative_tolerance: float, max_boxes: int
+           relative_tolerance: float, max_boxes: int, stop_at_violation: bool = False
            ) -> dict[Target, _Found]:
     """Proven bound, best pose and best value of every target of one output: by the
     reachable-set propagation where it applies and meets the stopping rule, by the branch and
@@ -639,7 +656,7 @@ def _prove(model: ErrorModel, box: WorkspaceBox, tolerances: NDArray, targets: l
     for fixed, group in groups.items():
         # The variables the group's values do not depend on are held at one value.
         found |= _OutputProof(model, box.fixing(fixed), tolerances, group, incumbent, limits,
-                              relative_tolerance, max_boxes).run()
+                              relative_tolerance, max_boxes, stop_at_violation).run()
     # A propagation that missed the stopping rule still proved its bound: the tighter wins.
     for target, candidate in loose.items():
         if candidate.bound < found[target].bound:
@@ -791,6 +808,19 @@ def _reusable(
     )
 
 
+_WORKERS: list[ThreadPoolExecutor] = []
+
+
+def _workers() -> ThreadPoolExecutor:
+    """The threads that bound polygon vertices (one per CPU, at most
+    :data:`POLYGON_THREADS`), made on first use."""
+    if not _WORKERS:
+        _WORKERS.append(ThreadPoolExecutor(
+            max_workers=max(1, min(POLYGON_THREADS, os.cpu_count() or 1)),
+            thread_name_prefix="tolalloc-vertices"))
+    return _WORKERS[0]
+
+
 def _rss_bounds(magnitude: NDArray, weights: NDArray) -> NDArray:
     """Proven bounds ``(N,)`` of a root sum square from bounds ``(N, rows, n)`` of the
     magnitudes of its sensitivities and the tolerances ``weights`` ``(n,)``, rounded up."""
@@ -809,7 +839,7 @@ class _OutputProof:
     def __init__(self, model: ErrorModel, box: WorkspaceBox, tolerances: NDArray,
                  targets: Sequence[Target], incumbent: dict[Target, tuple[float, NDArray]],
                  limits: dict[Target, float], relative_tolerance: float,
-                 max_boxes: int) -> None:
+                 max_boxes: int, stop_at_violation: bool = False) -> None:
         self.model, self.box, self.tolerances = model, box, tolerances
         self.targets = list(targets)
         self.incumbent, self.limits = incumbent, limits
@@ -831,7 +861,13 @@ class _OutputProof:
         self.cache = proof_cache(model)
         #: Polygon vertex combinations bounded so far (see :data:`POLYGON_WORK_BUDGET`), and
         #: boxes (see :data:`POLYGON_AFTER_BOXES`).
+        #: Per target, the value beyond which its search stops (see :func:`certify`).
+        self.stop_above = np.array([violation_level(limits[t])
+                                    if stop_at_violation and t in limits else np.inf
+                                    for t in self.targets])
         self.vertices = self.boxes = 0
+        #: The present search's rooms above the best values (per target). [output unit]
+        self.rooms = np.zeros(len(self.targets))
 
     # -- the two callbacks of the branch and bound -------------------------------------------
 
@@ -847,8 +883,8 @@ class _OutputProof:
         (the smaller of the two holds) and their spread is the polygons' estimated excess."""
         bounds, slopes, spread = self._centred_bounds(box_lower, box_upper, levels)
         self.boxes += box_lower.shape[0]
-        if self.boxes <= POLYGON_AFTER_BOXES or (
-                self.vertices * len(self.columns) >= POLYGON_WORK_BUDGET):
+        left = POLYGON_WORK_BUDGET // max(len(self.columns), 1) - self.vertices
+        if self.boxes <= POLYGON_AFTER_BOXES or left <= 0:
             return bounds, slopes, spread
         assert self.enclosure is not None
         polygons = self.enclosure.polygons
@@ -856,10 +892,11 @@ class _OutputProof:
             return bounds, slopes, spread
         open_boxes = np.flatnonzero(np.any(bounds > levels[None, :], axis=1))
         if open_boxes.size:
-            found, _, excess = self._polygon_bounds(polygons, box_lower[open_boxes],
-                                                    box_upper[open_boxes], levels)
-            bounds[open_boxes] = np.minimum(bounds[open_boxes], found)
-            spread[open_boxes] = excess
+            taken, found, excess = self._polygon_bounds(polygons, box_lower[open_boxes],
+                                                        box_upper[open_boxes], levels, left)
+            chosen = open_boxes[taken]
+            bounds[chosen] = np.minimum(bounds[chosen], found)
+            spread[chosen] = excess
         return bounds, slopes, spread
 
     def _centred_bounds(self, box_lower: NDArray, box_upper: NDArray,
@@ -886,42 +923,66 @@ class _OutputProof:
         return bounds, None, spread
 
     def _polygon_bounds(self, polygons: PolygonEnclosure, box_lower: NDArray,
-                        box_upper: NDArray, levels: NDArray) -> tuple[NDArray, None, NDArray]:
-        """Proven bounds ``(N, K)``: the largest, over each box's polygon vertex combinations
-        (:mod:`tolalloc.proof.polygons`), of the natural bounds at the vertex enclosures; and
-        the spread ``(N, d)``, each angle's estimated share of the excess."""
-        bounds = np.full((box_lower.shape[0], len(self.targets)), -np.inf)
+                        box_upper: NDArray, levels: NDArray, budget: int
+                        ) -> tuple[NDArray, NDArray, NDArray]:
+        """The boxes taken ``(N',)`` (the first ones whose vertex combinations fit in
+        ``budget``; the rest keep their centred bounds, so that one call of many boxes cannot
+        overrun the proof's budget), their proven bounds ``(N', K)``: the largest, over each
+        box's polygon vertex combinations (:mod:`tolalloc.proof.polygons`), of the natural
+        bounds at the vertex enclosures; and their spread ``(N', d)``, each angle's
+        estimated share of the excess."""
         width = box_upper - box_lower
         turning, centre = polygons.turning_sizes(box_lower, box_upper, self.weights,
                                                  list(range(len(self.rows))), len(self.rows))
-        finite = levels[np.isfinite(levels)]
-        level = finite.min() if finite.size else 0.0
-        allowed = np.full(box_lower.shape[0], POLYGON_EXCESS * level)
+        finite = np.isfinite(levels)
+        level = levels[finite].min() if finite.any() else 0.0
+        room = self.rooms[finite].min() if finite.any() else 0.0
+        allowed = np.full(box_lower.shape[0], POLYGON_SHARE * room)
         if len(self.targets) == 1 and self.targets[0].component.is_vector:
             # Room below the level: what the box's polygons may add (half of it; the rest
             # for the rise of the value away from the centre).
             allowed = np.maximum(allowed, POLYGON_SHARE * (level - centre))
         pieces = choose_pieces(width, turning, allowed, POLYGON_MAX_VERTICES)
-        self.vertices += int(polygons.vertex_count(box_lower, box_upper, pieces).sum())
-        for owner, j_mid, j_rad in polygons.enclosures(box_lower, box_upper, pieces):
-            # |J| <= |mid| + rad, rounded up: all the scalar and rss bounds need.
-            with np.errstate(invalid="ignore"):
-                magnitude = (np.abs(j_mid) + j_rad) * (1.0 + 2 * EPS)
-            magnitude = np.where(np.isnan(magnitude), np.inf, magnitude)
-            for k, (target, local_rows) in enumerate(zip(self.targets, self.local,
-                                                         strict=True)):
-                if target.method == "rss":  # vec order: (vertices, columns, rows)
-                    size = magnitude.reshape(magnitude.shape[0], -1, len(self.rows))
-                    values = _rss_bounds(size[:, :, local_rows].transpose(0, 2, 1),
-                                         self.weights)
-                elif target.component.is_vector:
-                    values = vector_worst_case_bounds_refined(j_mid, j_rad, self.weights,
-                                                              local_rows, enough=levels[k])
-                else:
-                    values = scalar_worst_case_bounds(-magnitude, magnitude, self.weights,
-                                                      local_rows)[:, 0]
-                np.maximum.at(bounds[:, k], owner, values)
-        return bounds, None, polygon_excess(width, pieces, turning)
+        counts = polygons.vertex_count(box_lower, box_upper, pieces)
+        taken = np.flatnonzero(np.cumsum(counts) <= budget)
+        if taken.size < counts.size:
+            box_lower, box_upper = box_lower[taken], box_upper[taken]
+            width, pieces, turning = width[taken], pieces[taken], turning[taken]
+        self.vertices += int(counts[taken].sum())
+        bounds = np.full((taken.size, len(self.targets)), -np.inf)
+        if not taken.size:
+            return taken, bounds, width
+        def chunk(work: tuple[NDArray, NDArray]) -> tuple[NDArray, list[NDArray]]:
+            owner, j_mid, j_rad = polygons.enclose(box_lower, box_upper, *work)
+            return owner, self._vertex_bounds(j_mid, j_rad, levels)
+
+        # The chunks are independent and their kernels release the interpreter's lock.
+        for owner, values in _workers().map(chunk, polygons.chunks(box_lower, box_upper,
+                                                                   pieces)):
+            for k, value in enumerate(values):
+                np.maximum.at(bounds[:, k], owner, value)
+        return taken, bounds, polygon_excess(width, pieces, turning)
+
+    def _vertex_bounds(self, j_mid: NDArray, j_rad: NDArray, levels: NDArray
+                       ) -> list[NDArray]:
+        """Proven bounds ``(V,)`` of each target at vertex enclosures ``J_mid``, ``J_rad``."""
+        # |J| <= |mid| + rad, rounded up: all the scalar and rss bounds need.
+        with np.errstate(invalid="ignore"):
+            magnitude = (np.abs(j_mid) + j_rad) * (1.0 + 2 * EPS)
+        magnitude = np.where(np.isnan(magnitude), np.inf, magnitude)
+        out = []
+        for k, (target, local_rows) in enumerate(zip(self.targets, self.local, strict=True)):
+            if target.method == "rss":  # vec order: (vertices, columns, rows)
+                size = magnitude.reshape(magnitude.shape[0], -1, len(self.rows))
+                out.append(_rss_bounds(size[:, :, local_rows].transpose(0, 2, 1),
+                                       self.weights))
+            elif target.component.is_vector:
+                out.append(vector_worst_case_bounds_refined(j_mid, j_rad, self.weights,
+                                                            local_rows, enough=levels[k]))
+            else:
+                out.append(scalar_worst_case_bounds(-magnitude, magnitude, self.weights,
+                                                    local_rows)[:, 0])
+        return out
 
     def point_values(self, points: NDArray) -> NDArray:
         """Values ``(N, K)`` at points of the dependencies' sub-box: lower bounds attained
@@ -948,8 +1009,11 @@ class _OutputProof:
         best_values = np.array([self.incumbent[t][0] for t in self.targets])
         best_points = np.array([self.incumbent[t][1][self.dependencies]
                                 for t in self.targets]).reshape(len(self.targets), -1)
-        found = self._search(self.relative_tolerance * self.references, best_values,
-                             best_points)
+        standard = self.relative_tolerance * self.references
+        aimed = self._aimed(standard, best_values)
+        found = self._search(aimed, best_values, best_points)
+        if np.any(aimed < standard) and not all(f.converged for f in found):
+            found = self._search(standard, best_values, best_points)  # the limit was too far
         bounds = [float(f.bound) for f in found]
         boxes = max(f.boxes for f in found)  # one tree for every target
         # A bound above its limit while the best value is below it: search again until the
@@ -976,6 +1040,21 @@ class _OutputProof:
             out[target] = _Found(bounds[k], pose, float(found[k].best_value), boxes,
                                  "branch and bound")
         return out
+
+    def _aimed(self, standard: NDArray, best_values: NDArray) -> NDArray:
+        """The rooms of the first search: the stopping rule's ``standard``, or, on a block
+        whose proofs needed polygon vertices, the room to the limit where that lies inside
+        (what certifying needs: one search instead of one to the rule and one more to the
+        limit, see :meth:`run`)."""
+        if self.cache.vertex_blocks.get(self.cover_key) is None:
+            return standard
+        aimed = standard.copy()
+        for k, target in enumerate(self.targets):
+            limit = self.limits.get(target)
+            if (limit is not None and best_values[k] < limit < best_values[k] + standard[k]
+                    and (limit - best_values[k]) / limit > MIN_MARGIN):
+                aimed[k] = (limit - best_values[k]) * (1 - 1e-6)
+        return aimed
 
     def _constant(self) -> dict[Target, _Found]:
         """The rows are proven constant over the workspace: the value anywhere is the maximum
@@ -1015,7 +1094,10 @@ class _OutputProof:
                     best_point=points[k].copy(), boxes=0,
                     converged=bool(bound[k] - values[k] <= tolerances[k]),
                     tolerance=float(tolerances[k])) for k in range(len(self.targets))]
-            if np.count_nonzero(~done) < stored.fresh_boxes:
+            # Not after polygon vertices: their boxes, bounded again at lower levels, spend
+            # more vertices than a search afresh (measured on the six-joint arm's proofs
+            # towards its limit: the warm start ran out of its budget, afresh took 10 s).
+            if np.count_nonzero(~done) < stored.fresh_boxes and not stored.vertex_bounded:
                 kept = stored.subset(done, carried[done], self.weights)
                 start = (stored.lower[~done], stored.upper[~done])
                 pruned = np.max(carried[done], axis=0, initial=-np.inf)
@@ -1025,7 +1107,8 @@ class _OutputProof:
             # The warm start spent the budget: the proof afresh is what the user is owed.
             result, record = self._branch_and_bound(tolerances, values, points, None, None)
             fresh, kept = True, None
-        if keep and record:
+        if keep and record and all(r.converged for r in result):
+            # (The boxes of a search that spent its budget are a poor start for the next.)
             self._keep_cover(record, result, fresh, stored, kept)
         return result
 
@@ -1034,13 +1117,16 @@ class _OutputProof:
                           ) -> tuple[list[CertifiedMaximum], list[tuple[NDArray, ...]]]:
         record: list[tuple[NDArray, NDArray, NDArray]] = []
         self.vertices = self.boxes = 0  # each search has its own polygon budget
+        self.rooms = np.asarray(tolerances, dtype=float)
         dependencies = self.dependencies
         result = certified_maxima(
             self.interval_bounds, self.point_values, self.box.lower[dependencies],
             self.box.upper[dependencies], n_objectives=len(self.targets), best_values=values,
             best_points=points, relative_tolerance=1.0, reference=tolerances,
             max_boxes=self.max_boxes, max_seconds=MAX_SECONDS, levels=True, start=start,
-            pruned=pruned, record=record)
+            pruned=pruned, record=record, stop_above=self.stop_above)
+        if self.vertices:
+            self.cache.vertex_blocks.put(self.cover_key, True)
         return result, record  # type: ignore[return-value]
 
     def _keep_cover(self, record: list[tuple[NDArray, ...]], result: list[CertifiedMaximum],
@@ -1049,7 +1135,8 @@ class _OutputProof:
         new = Cover.build(self.enclosure, self.local, self.targets, self.weights,
                           *(np.concatenate([r[i] for r in record]) for i in range(3)),
                           fresh_boxes=result[0].boxes if fresh else
-                          stored.fresh_boxes if stored is not None else 0)
+                          stored.fresh_boxes if stored is not None else 0,
+                          vertex_bounded=self.vertices > 0)
         cover = new if kept is None else kept.join(new)
         if cover.nbytes <= MAX_COVER_BYTES:
             self.cache.covers.put(self.cover_key, cover)

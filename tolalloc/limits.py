@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["RELATIVE_SLACK", "meets", "within_limit"]
+__all__ = ["RELATIVE_SLACK", "meets", "violation_level", "within_limit"]
 
 RELATIVE_SLACK = 1e-9
 """Relative slack within which a value counts as meeting its limit. [-]"""
@@ -31,4 +31,9 @@ def meets(value: float, limit: float) -> bool:
 
 def within_limit(values: ArrayLike, limit: float) -> NDArray[np.bool_]:
     """:func:`meets` of every value of an array (sampled errors, say). [mm or rad]"""
-    return np.asarray(values) <= limit * (1.0 + RELATIVE_SLACK)
+    return np.asarray(values) <= violation_level(limit)
+
+
+def violation_level(limit: float) -> float:
+    """The value above which an error no longer :func:`meets` ``limit``. [mm or rad]"""
+    return limit * (1.0 + RELATIVE_SLACK)

@@ -107,6 +107,7 @@ def certified_maxima(
     start: tuple[ArrayLike, ArrayLike] | None = None,
     pruned: ArrayLike | None = None,
     record: list[tuple[FloatArray, FloatArray, FloatArray]] | None = None,
+    stop_above: ArrayLike | None = None,
 ) -> list[CertifiedMaximum]:
     """Proven maxima of ``K`` objectives over one box, sharing the box tree.
 
@@ -175,6 +176,10 @@ def certified_maxima(
         If a list is given, ``(lower, upper, bounds (M, K))`` of the boxes the search leaves
         behind (retired, dropped or still open) are appended to it: with the rest of the box
         they cover the box, and each bound holds on its box.
+    stop_above
+        ``(K,)``: stop an objective once its incumbent is above this value (e.g. a limit the
+        search only needs to show exceeded; ``inf`` never). Its bound is then proven but may
+        not be converged.
 
     Returns
     -------
@@ -199,7 +204,10 @@ def certified_maxima(
         tol = tolerance(state.inc)
         state.level = state.inc + tol
         # Discard, per objective, the boxes whose bound is within tolerance of the incumbent.
-        state.retire(state.alive & (state.ub <= (state.inc + tol)[None, :]))
+        done = state.ub <= (state.inc + tol)[None, :]
+        if stop_above is not None:
+            done |= (state.inc > np.asarray(stop_above, dtype=np.float64))[None, :]
+        state.retire(state.alive & done)
         active = np.flatnonzero(np.any(state.alive, axis=0))
         if active.size == 0 or state.processed + 2 > max_boxes:
             break

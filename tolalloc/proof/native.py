@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import ctypes
 import os
+import threading
 from collections.abc import Sequence
 from typing import Any
 
@@ -346,6 +347,7 @@ _KERNELS = {"tolalloc_run": (6, 7), "tolalloc_support": (5, 13),
             "tolalloc_point_support": (3, 5), "tolalloc_point_prepare": (4, 9)}
 _LIBRARY: list[Any] = []  # [the loaded library, or None when it cannot be compiled]
 _PENDING: dict[int, PendingLibrary | None] = {}  # process id -> its compilation, once started
+_LOADING = threading.Lock()  # the proofs' worker threads may ask for it at once
 
 
 def start_compiling(background: bool = True) -> None:
@@ -368,16 +370,22 @@ def start_compiling(background: bool = True) -> None:
 def _library() -> Any:
     """The compiled kernel (once per process), or None."""
     if not _LIBRARY:  # a loaded library stays valid in forked children too
-        start_compiling(background=False)
-        pending = _PENDING[os.getpid()]
-        library = None if pending is None else pending.result()
-        if library is not None:
-            for name, (sizes, pointers) in _KERNELS.items():
-                kernel = getattr(library, name)
-                kernel.restype = ctypes.c_int
-                kernel.argtypes = [ctypes.c_int64] * sizes + [ctypes.c_void_p] * pointers
-        _LIBRARY.append(library)
+        with _LOADING:
+            if not _LIBRARY:
+                _LIBRARY.append(_load())
     return _LIBRARY[0]
+
+
+def _load() -> Any:
+    start_compiling(background=False)
+    pending = _PENDING[os.getpid()]
+    library = None if pending is None else pending.result()
+    if library is not None:
+        for name, (sizes, pointers) in _KERNELS.items():
+            kernel = getattr(library, name)
+            kernel.restype = ctypes.c_int
+            kernel.argtypes = [ctypes.c_int64] * sizes + [ctypes.c_void_p] * pointers
+    return library
 
 
 class NativeProgram:

@@ -163,26 +163,42 @@ class PolygonEnclosure:
         """
         if pieces is None:
             pieces = self.fewest_pieces(lower, upper)
+        for boxes, signature in self.chunks(lower, upper, pieces):
+            yield self.enclose(lower, upper, boxes, signature)
+
+    def chunks(self, lower: FloatArray, upper: FloatArray, pieces: NDArray[np.intp]
+               ) -> list[tuple[NDArray[np.intp], NDArray[np.intp]]]:
+        """The work of :meth:`enclosures` in independent chunks ``(boxes, signature)``: boxes
+        of the same sub-arcs ``signature`` ``(d,)``, about :data:`CHUNK_ELEMENTS` Jacobian
+        entries each (see :meth:`enclose`)."""
         signatures, group = np.unique(pieces, axis=0, return_inverse=True)
         group = group.reshape(-1)
         order = np.argsort(group, kind="stable")
         starts = np.searchsorted(group[order], np.arange(signatures.shape[0] + 1))
+        out = []
         for g, signature in enumerate(signatures):
             members = order[starts[g]:starts[g + 1]]
             per_box = int(self.vertex_count(lower[members[:1]], upper[members[:1]],
                                             pieces[members[:1]])[0])
             step = max(1, CHUNK_ELEMENTS // max(per_box * self.n_out, 1))
-            for start in range(0, members.size, step):
-                boxes = members[start:start + step]
-                points, pads = polygon_vertices(lower[boxes], upper[boxes],
-                                                self.lifted.kinds, signature)
-                flat = points.reshape(-1, points.shape[2])
-                pad = pads.reshape(flat.shape)
-                j_lo, j_hi = self.function(flat - pad, flat + pad)
-                # A non-finite end gives a non-finite midpoint or radius: unbounded there.
-                with np.errstate(invalid="ignore", over="ignore"):
-                    j_mid, j_rad = _mid_rad(j_lo, j_hi)
-                yield np.repeat(boxes, points.shape[1]), j_mid, j_rad
+            out += [(members[start:start + step], signature)
+                    for start in range(0, members.size, step)]
+        return out
+
+    def enclose(self, lower: FloatArray, upper: FloatArray, boxes: NDArray[np.intp],
+                signature: NDArray[np.intp]) -> tuple[NDArray[np.intp], FloatArray, FloatArray]:
+        """One chunk of :meth:`enclosures`: ``(owner, J_mid, J_rad)`` at the vertex
+        combinations of ``boxes`` (rows of ``lower``, ``upper``), each angle's polygon of
+        ``signature`` sub-arcs."""
+        points, pads = polygon_vertices(lower[boxes], upper[boxes], self.lifted.kinds,
+                                        signature)
+        flat = points.reshape(-1, points.shape[2])
+        pad = pads.reshape(flat.shape)
+        j_lo, j_hi = self.function(flat - pad, flat + pad)
+        # A non-finite end gives a non-finite midpoint or radius: unbounded there.
+        with np.errstate(invalid="ignore", over="ignore"):
+            j_mid, j_rad = _mid_rad(j_lo, j_hi)
+        return np.repeat(boxes, points.shape[1]), j_mid, j_rad
 
     def turning_sizes(self, lower: FloatArray, upper: FloatArray, weights: FloatArray,
                       rows: list[int], n_rows: int) -> tuple[FloatArray, FloatArray]:
