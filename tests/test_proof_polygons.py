@@ -18,6 +18,7 @@ References:
 from __future__ import annotations
 
 import itertools
+import os
 
 import casadi as ca
 import numpy as np
@@ -407,3 +408,50 @@ def test_the_pads_hold_the_exact_vertices_of_wide_sub_arcs():
     assert np.all(np.abs(points[0].astype(np.longdouble) - exact) <= pads[0])
     # The pad of the far vertex is far above its rounding error, and grew with it.
     assert pads[0][2, 0] > 60 * pads[0][0, 0]
+
+
+# --- threads ---------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(("given", "expected"), [("3", 3), ("1", 1), ("0", None), ("two", None),
+                                                 ("", None), ("-2", None)])
+def test_the_proof_threads_follow_the_environment(monkeypatch, given, expected):
+    from tolalloc import certification
+
+    monkeypatch.setenv("TOLALLOC_THREADS", given)
+    default = max(1, min(certification.POLYGON_THREADS, len(os.sched_getaffinity(0))))
+    assert certification.proof_threads() == (expected or default)
+
+
+def test_vertex_bounds_in_threads_equal_those_in_one(monkeypatch):
+    """The chunks of vertex combinations are independent: bounded in one thread or four, the
+    bounds agree to the last bit."""
+    from tolalloc import certification
+    from tolalloc.certification import _OutputProof
+    from tolalloc.measures import Target
+
+    monkeypatch.setattr(certification, "POLYGON_AFTER_BOXES", 0)
+    monkeypatch.setattr("tolalloc.proof.polygons.CHUNK_ELEMENTS", 20_000)  # many chunks
+    monkeypatch.setattr(_OutputProof, "_centred_bounds", _infinite_centred_bounds)
+    problem = loads_problem(SPATIAL_ARM)
+    model = error_model(problem)
+    box = WorkspaceBox.of(problem)
+    targets = [Target(c, m) for c, m in ((_component(model, "norm"), "worst-case"),
+                                         (_component(model, "y"), "worst-case"),
+                                         (_component(model, "z"), "rss"))]
+    incumbent = {t: (0.0, box.nominal_pose.copy()) for t in targets}
+    proof = _OutputProof(model, box, baseline_tolerances(problem), targets, incumbent, {},
+                         0.01, 1000)
+    rng = np.random.default_rng(5)
+    lo0, hi0 = box.lower[proof.dependencies], box.upper[proof.dependencies]
+    lower = lo0 + (hi0 - lo0) * 0.5 * rng.random((40, lo0.size))
+    upper = lower + (hi0 - lo0) * 0.3
+    found = []
+    for threads in ("1", "4"):
+        monkeypatch.setenv("TOLALLOC_THREADS", threads)
+        monkeypatch.setattr(certification, "_WORKERS", [])
+        proof.vertices = 0
+        found.append(proof.interval_bounds(lower, upper, np.full(3, -np.inf))[0])
+        assert certification._workers()._max_workers == int(threads)
+    assert np.all(np.isfinite(found[0]))
+    np.testing.assert_array_equal(found[0], found[1])

@@ -122,7 +122,8 @@ POLYGON_SHARE = 0.5
 #: the proof's time stays bounded (a seven-axis arm's whole workspace would take hours of
 #: vertices).
 POLYGON_WORK_BUDGET = 60_000_000
-#: Threads that bound polygon vertices at most (one per CPU up to this).
+#: Threads that bound polygon vertices at most (one per CPU up to this; see
+#: :func:`proof_threads`).
 POLYGON_THREADS = 8
 #: Largest number of polygon vertex combinations per box.
 POLYGON_MAX_VERTICES = 4096
@@ -811,13 +812,21 @@ def _reusable(
 _WORKERS: list[ThreadPoolExecutor] = []
 
 
+def proof_threads() -> int:
+    """Threads that bound polygon vertices: ``TOLALLOC_THREADS`` when it is a positive
+    integer, else one per CPU this process may run on, at most :data:`POLYGON_THREADS`."""
+    given = os.environ.get("TOLALLOC_THREADS", "").strip()
+    if given.isdigit() and int(given) >= 1:
+        return min(int(given), 64)
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return max(1, min(POLYGON_THREADS, cpus or 1))
+
+
 def _workers() -> ThreadPoolExecutor:
-    """The threads that bound polygon vertices (one per CPU, at most
-    :data:`POLYGON_THREADS`), made on first use."""
+    """The threads that bound polygon vertices (:func:`proof_threads`), made on first use."""
     if not _WORKERS:
-        _WORKERS.append(ThreadPoolExecutor(
-            max_workers=max(1, min(POLYGON_THREADS, os.cpu_count() or 1)),
-            thread_name_prefix="tolalloc-vertices"))
+        _WORKERS.append(ThreadPoolExecutor(max_workers=proof_threads(),
+                                           thread_name_prefix="tolalloc-vertices"))
     return _WORKERS[0]
 
 

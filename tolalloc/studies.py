@@ -482,13 +482,15 @@ _WORKER: dict[str, Any] = {}
 
 
 def _init_worker(queue: Any, lifeline: Any, data: dict[str, Any], source: str,
-                 mode: str, certify: bool = True) -> None:
+                 mode: str, certify: bool = True, threads: int | None = None) -> None:
     import signal
     import threading
 
     # Ctrl-C is the parent's to handle: it stops the workers itself.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     queue.cancel_join_thread()
+    if threads is not None:  # the workers share the CPUs (unless the user said otherwise)
+        os.environ.setdefault("TOLALLOC_THREADS", str(threads))
     _WORKER.update(queue=queue, data=data, source=source, mode=mode, certify=certify)
 
     def watch() -> None:
@@ -959,10 +961,12 @@ def _run_local(study: Study, pending: Sequence[Case], jobs: int,
         messages = context.Queue()
         lifeline, keep_alive = context.Pipe(duplex=False)  # workers get the reading end
         running: dict[str, int] = {}  # case id -> worker pid
-        pool = ProcessPoolExecutor(max_workers=min(jobs, len(remaining)), mp_context=context,
+        workers = min(jobs, len(remaining))
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=context,
                                    initializer=_init_worker,
                                    initargs=(messages, lifeline, study.problem_data,
-                                             study.problem_source, study.mode, study.certify))
+                                             study.problem_source, study.mode, study.certify,
+                                             max(1, (os.cpu_count() or 1) // workers)))
         broken = False
         try:
             futures = [pool.submit(_run_chunk, chunk)
