@@ -321,3 +321,23 @@ def test_a_hung_compiler_is_stopped(monkeypatch: pytest.MonkeyPatch, tmp_path) -
     assert pending is not None and pending.result() is None
     assert pending._process.returncode is not None  # stopped, not left running
     assert os.listdir(private) == []
+
+
+def test_compiled_midpoints_and_radii_equal_the_numpy_form_bit_for_bit() -> None:
+    """tolalloc.proof.rounding._mid_rad is the reference: the compiled pass does the same
+    operations, so every midpoint and radius is the same double, NaN where numpy's is (an
+    unbounded end), zeros kept exact and subnormal differences as they are."""
+    from tolalloc.proof.rounding import _mid_rad
+
+    rng = np.random.default_rng(3)
+    lo = rng.normal(size=(200, 37)) * 10.0 ** rng.integers(-300, 300, size=(200, 37))
+    hi = lo + np.abs(rng.normal(size=lo.shape)) * 10.0 ** rng.integers(-320, 3, size=lo.shape)
+    lo[0, :4], hi[0, :4] = [0.0, -np.inf, 1.0, 5e-324], [0.0, np.inf, np.inf, 1e-323]
+    lo[1, :3], hi[1, :3] = [-np.inf, np.nan, 2.0], [-1.0, 1.0, np.nan]
+    compiled = native.mid_rad(lo, hi)
+    assert compiled is not None
+    with np.errstate(invalid="ignore", over="ignore"):
+        reference = _mid_rad(lo, hi)
+    for got, want in zip(compiled, reference, strict=True):
+        np.testing.assert_array_equal(got, want)  # NaN where NaN, else the same double
+        assert np.array_equal(np.signbit(got), np.signbit(want))

@@ -975,10 +975,12 @@ class _OutputProof:
     def _vertex_bounds(self, j_mid: NDArray, j_rad: NDArray, levels: NDArray
                        ) -> list[NDArray]:
         """Proven bounds ``(V,)`` of each target at vertex enclosures ``J_mid``, ``J_rad``."""
-        # |J| <= |mid| + rad, rounded up: all the scalar and rss bounds need.
-        with np.errstate(invalid="ignore"):
-            magnitude = (np.abs(j_mid) + j_rad) * (1.0 + 2 * EPS)
-        magnitude = np.where(np.isnan(magnitude), np.inf, magnitude)
+        magnitude = np.empty(0)
+        if any(t.method == "rss" or not t.component.is_vector for t in self.targets):
+            # |J| <= |mid| + rad, rounded up: all the scalar and rss bounds need.
+            with np.errstate(invalid="ignore"):
+                magnitude = (np.abs(j_mid) + j_rad) * (1.0 + 2 * EPS)
+            magnitude = np.where(np.isnan(magnitude), np.inf, magnitude)
         out = []
         for k, (target, local_rows) in enumerate(zip(self.targets, self.local, strict=True)):
             if target.method == "rss":  # vec order: (vertices, columns, rows)

@@ -340,11 +340,27 @@ int tolalloc_point_prepare(int64_t n_box, int64_t m, int64_t n_rows, int64_t n,
     }
     return 0;
 }
+
+/* tolalloc.proof.rounding._mid_rad in one pass (its numpy form is the reference): the
+   midpoint 0.5 lo + 0.5 hi and the radius max(hi - mid, mid - lo) (1 + 2 eps), NaN where
+   either difference is NaN as numpy's maximum gives. */
+int tolalloc_mid_rad(int64_t count, const double *lo, const double *hi, double *mid,
+                     double *rad) {
+    const double grow = 1.0 + 2.0 * EPS;
+    for (int64_t i = 0; i < count; ++i) {
+        double m = 0.5 * lo[i] + 0.5 * hi[i];
+        double a = hi[i] - m, b = m - lo[i];
+        mid[i] = m;
+        rad[i] = (isnan(a) || a > b ? a : b) * grow;
+    }
+    return 0;
+}
 """
 
 #: The kernels of the C source: leading int64 sizes, then pointers.
 _KERNELS = {"tolalloc_run": (6, 7), "tolalloc_support": (5, 13),
-            "tolalloc_point_support": (3, 5), "tolalloc_point_prepare": (4, 9)}
+            "tolalloc_point_support": (3, 5), "tolalloc_point_prepare": (4, 9),
+            "tolalloc_mid_rad": (1, 4)}
 _LIBRARY: list[Any] = []  # [the loaded library, or None when it cannot be compiled]
 _PENDING: dict[int, PendingLibrary | None] = {}  # process id -> its compilation, once started
 _LOADING = threading.Lock()  # the proofs' worker threads may ask for it at once
@@ -595,3 +611,17 @@ def point_parts(midpoint: NDArray, radius: NDArray, n_rows: int, rows3: NDArray,
                                    hi.ctypes.data, g.ctypes.data, rad_term.ctypes.data,
                                    err.ctypes.data, flags.ctypes.data)
     return g, rad_term, err, (flags & 1) == 0, (flags & 2) != 0
+
+
+def mid_rad(lo: NDArray, hi: NDArray) -> tuple[NDArray, NDArray] | None:
+    """:func:`tolalloc.proof.rounding._mid_rad` of ``lo``, ``hi`` (same shape) by the compiled
+    kernel, bit for bit, or None without it."""
+    library = _library()
+    if library is None:
+        return None
+    lower = np.ascontiguousarray(lo, dtype=np.float64)
+    upper = np.ascontiguousarray(hi, dtype=np.float64)
+    mid, rad = np.empty_like(lower), np.empty_like(lower)
+    library.tolalloc_mid_rad(lower.size, lower.ctypes.data, upper.ctypes.data, mid.ctypes.data,
+                             rad.ctypes.data)
+    return mid, rad

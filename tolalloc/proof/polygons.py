@@ -33,6 +33,7 @@ from numpy.typing import NDArray
 from .bounds import _ascend
 from .intervals import IntervalFunction
 from .lifting import ANGLE, LINEAR, Lifted
+from .native import mid_rad
 from .rounding import FloatArray, _mid_rad
 
 __all__ = ["PolygonEnclosure", "arc_pieces", "choose_pieces", "polygon_excess",
@@ -196,9 +197,11 @@ class PolygonEnclosure:
         pad = pads.reshape(flat.shape)
         j_lo, j_hi = self.function(flat - pad, flat + pad)
         # A non-finite end gives a non-finite midpoint or radius: unbounded there.
-        with np.errstate(invalid="ignore", over="ignore"):
-            j_mid, j_rad = _mid_rad(j_lo, j_hi)
-        return np.repeat(boxes, points.shape[1]), j_mid, j_rad
+        found = mid_rad(j_lo, j_hi)
+        if found is None:
+            with np.errstate(invalid="ignore", over="ignore"):
+                found = _mid_rad(j_lo, j_hi)
+        return np.repeat(boxes, points.shape[1]), *found
 
     def turning_sizes(self, lower: FloatArray, upper: FloatArray, weights: FloatArray,
                       rows: list[int], n_rows: int) -> tuple[FloatArray, FloatArray]:
