@@ -148,3 +148,25 @@ def test_the_six_joint_arms_tool_point_is_proven_to_violate_within_one_percent()
                              baseline_tolerances(problem), [line.component], "worst-case")
     assert exact[0, 0] > line.limit
     assert exact[0, 0] >= line.worst_case * (1 - 1e-9)
+
+
+def test_the_six_joint_arms_allocation_is_certified():
+    # Every requirement's proven bound within its limit (the tool point's at its limit: the
+    # proof found a pose beyond it that the search missed, and the allocation was made again
+    # with it); dense random samples of the allocated tolerances stay below every bound.
+    from tolalloc.allocation import allocate
+
+    problem = loads_problem((ROOT / "problems" / "six_joint_arm.toml").read_text())
+    result = allocate(problem)
+    assert result.certified, result.notes
+    model, box = error_model(problem), WorkspaceBox.of(problem)
+    rng = np.random.default_rng(3)
+    poses = box.lower + (box.upper - box.lower) * rng.random((20_000, box.lower.size))
+    jacobian = model.jacobian(box.points(poses))
+    for outcome in result.requirements:
+        line = outcome.result
+        assert line.certified and line.bound is not None and line.limit is not None
+        assert line.worst_case <= line.bound <= line.limit * (1 + 1e-9)
+        sampled = component_values(model, jacobian, result.tolerances, [line.component],
+                                   "worst-case", exact=False)
+        assert float(sampled.max()) <= line.bound
