@@ -650,6 +650,38 @@ def test_a_search_told_where_to_stop_stops_there_with_a_proven_bound() -> None:
     assert never.boxes == full.boxes and never.bound == full.bound
 
 
+def test_a_polished_point_raises_the_incumbent_and_retires_boxes_sooner() -> None:
+    """``polish``: a better point found from a batch's midpoints (here a local search by
+    scipy's Powell from the best midpoint) raises the incumbent with its own point, and a
+    higher incumbent retires boxes sooner; the bound still covers the sampled maximum."""
+    fun, t = planar_arm()
+    f_int = IntervalFunction(fun)
+    lo, hi = PLANAR_BOX
+    objective = scalar_objective(fun, t, 0)
+    true_max, _ = reference_maximum(objective, lo, hi)
+
+    def bound(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return scalar_worst_case_bounds(*f_int(a, b), t, [0])
+
+    def values(x: np.ndarray) -> np.ndarray:
+        return objective(x)[:, None]
+
+    def polish(points: np.ndarray, found: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        start = points[int(np.argmax(found[:, 0]))]
+        best = minimize(lambda x: -objective(np.clip(x, lo, hi)[None, :])[0], start,
+                        method="Powell", bounds=list(zip(lo, hi, strict=True)))
+        point = np.clip(best.x, lo, hi)
+        return point[None, :], objective(point[None, :])
+
+    plain = certified_maxima(bound, values, lo, hi, relative_tolerance=1e-3, batch=8)[0]
+    polished = certified_maxima(bound, values, lo, hi, relative_tolerance=1e-3, batch=8,
+                                polish=polish)[0]
+    assert polished.converged and polished.boxes <= plain.boxes
+    assert polished.best_value >= true_max * (1 - 1e-9)
+    assert objective(polished.best_point[None, :])[0] == polished.best_value
+    assert polished.bound >= true_max * (1 - 1e-9)
+
+
 def test_a_given_incumbent_is_kept_when_nothing_better_is_found() -> None:
     fun, t = planar_arm()
     f_int = IntervalFunction(fun)

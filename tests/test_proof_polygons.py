@@ -455,3 +455,33 @@ def test_vertex_bounds_in_threads_equal_those_in_one(monkeypatch):
         assert certification._workers()._max_workers == int(threads)
     assert np.all(np.isfinite(found[0]))
     np.testing.assert_array_equal(found[0], found[1])
+
+
+def test_polished_incumbents_are_attained_where_they_are_reported(monkeypatch):
+    """The pattern search from a batch's best midpoints (_OutputProof.polish) only runs once
+    the search bounds polygon vertices, and every value it reports is the error model's own
+    value at its point (so it may raise the incumbent and show a violation)."""
+    from tolalloc.certification import _OutputProof
+    from tolalloc.measures import Target
+
+    problem = loads_problem(SPATIAL_ARM)
+    model = error_model(problem)
+    box = WorkspaceBox.of(problem)
+    targets = [Target(_component(model, "norm"), "worst-case"),
+               Target(_component(model, "y"), "worst-case")]
+    incumbent = {t: (0.0, box.nominal_pose.copy()) for t in targets}
+    proof = _OutputProof(model, box, baseline_tolerances(problem), targets, incumbent, {},
+                         0.01, 1000)
+    rng = np.random.default_rng(2)
+    lo0, hi0 = box.lower[proof.dependencies], box.upper[proof.dependencies]
+    points = lo0 + (hi0 - lo0) * rng.random((50, lo0.size))
+    values = proof.point_values(points)
+    assert proof.polish(points, values) is None  # no vertices yet: an easy proof
+    proof.vertices = 1
+    found = proof.polish(points, values)
+    assert found is not None
+    polished_points, polished_values = found
+    assert np.all(polished_values >= values.max(axis=0))
+    np.testing.assert_array_equal(polished_values,
+                                  np.diag(proof.point_values(polished_points)))
+    assert np.all((polished_points >= lo0) & (polished_points <= hi0))

@@ -63,6 +63,7 @@ from .proof.native import start_compiling
 from .proof.polygons import PolygonEnclosure, choose_pieces, polygon_excess
 from .proof.reach import RotationStage, rotation_error_bounds
 from .serial import invariant_motion, rotation_component, rotation_stages
+from .workspace import maximise_on_box
 
 __all__ = [
     "MAX_BOXES",
@@ -122,6 +123,13 @@ POLYGON_SHARE = 0.5
 #: the proof's time stays bounded (a seven-axis arm's whole workspace would take hours of
 #: vertices).
 POLYGON_WORK_BUDGET = 60_000_000
+#: A search that bounds polygon vertices polishes its best midpoints of every batch (per
+#: target, this many) by a pattern search of this many iterations, first steps a
+#: ``1 / (POLISH_GRID - 1)`` of the box: better incumbents retire more boxes, and a violation
+#: is found sooner.
+POLISH_STARTS = 4
+POLISH_ITERATIONS = 25
+POLISH_GRID = 9
 #: Threads that bound polygon vertices at most (one per CPU up to this; see
 #: :func:`proof_threads`).
 POLYGON_THREADS = 8
@@ -1009,6 +1017,23 @@ class _OutputProof:
                                             exact=False)[:, 0]
         return values
 
+    def polish(self, points: NDArray, values: NDArray) -> tuple[NDArray, NDArray] | None:
+        """Once the search bounds polygon vertices (a hard proof, whose level rises with its
+        incumbents and which may hold a violation the workspace search missed): a short
+        pattern search (:func:`tolalloc.workspace.maximise_on_box`) from the best
+        :data:`POLISH_STARTS` midpoints of each target; else None."""
+        if not self.vertices:
+            return None
+        count = min(POLISH_STARTS, points.shape[0])
+        top = np.argpartition(-values, count - 1, axis=0)[:count] if count < points.shape[0] \
+            else np.tile(np.arange(points.shape[0])[:, None], (1, values.shape[1]))
+        candidates = points[np.unique(top.ravel())]
+        lower, upper = self.box.lower[self.dependencies], self.box.upper[self.dependencies]
+        found = maximise_on_box(self.point_values, lower, upper, grid=POLISH_GRID,
+                                starts=count, max_iterations=POLISH_ITERATIONS,
+                                candidates=candidates)
+        return found.points, found.values
+
     # -- the proof ---------------------------------------------------------------------------
 
     def run(self) -> dict[Target, _Found]:
@@ -1135,7 +1160,7 @@ class _OutputProof:
             self.box.upper[dependencies], n_objectives=len(self.targets), best_values=values,
             best_points=points, relative_tolerance=1.0, reference=tolerances,
             max_boxes=self.max_boxes, max_seconds=MAX_SECONDS, levels=True, start=start,
-            pruned=pruned, record=record, stop_above=self.stop_above)
+            pruned=pruned, record=record, stop_above=self.stop_above, polish=self.polish)
         if self.vertices:
             self.cache.vertex_blocks.put(self.cover_key, True)
         return result, record  # type: ignore[return-value]

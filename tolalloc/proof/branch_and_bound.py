@@ -108,6 +108,8 @@ def certified_maxima(
     pruned: ArrayLike | None = None,
     record: list[tuple[FloatArray, FloatArray, FloatArray]] | None = None,
     stop_above: ArrayLike | None = None,
+    polish: Callable[[FloatArray, FloatArray], tuple[FloatArray, FloatArray] | None]
+    | None = None,
 ) -> list[CertifiedMaximum]:
     """Proven maxima of ``K`` objectives over one box, sharing the box tree.
 
@@ -180,6 +182,11 @@ def certified_maxima(
         ``(K,)``: stop an objective once its incumbent is above this value (e.g. a limit the
         search only needs to show exceeded; ``inf`` never). Its bound is then proven but may
         not be converged.
+    polish
+        ``(points (M, d), values (M, K)) -> (points (K, d), values (K,))`` or None: called
+        with each batch's midpoints and their values, returns better points found from them
+        (a local search, say) with their values, which must be attained there; they raise
+        the incumbents like the midpoints'.
 
     Returns
     -------
@@ -190,7 +197,7 @@ def certified_maxima(
     if batch < 1 or max_boxes < 1:
         raise ValueError("batch and max_boxes must be positive")
     state = _Search(interval_bounds, point_values, lo0, hi0, n_objectives, levels, start,
-                    record)
+                    record, polish)
     if pruned is not None:
         state.pruned = np.maximum(state.pruned, np.asarray(pruned, dtype=np.float64))
     state.seed_incumbents(best_values, best_points)
@@ -249,8 +256,11 @@ class _Search:
         levels: bool = False,
         start: tuple[ArrayLike, ArrayLike] | None = None,
         record: list[tuple[FloatArray, FloatArray, FloatArray]] | None = None,
+        polish: Callable[[FloatArray, FloatArray], tuple[FloatArray, FloatArray] | None]
+        | None = None,
     ) -> None:
         self.interval_bounds = interval_bounds
+        self.polish = polish
         self.record = record
         self.levels = levels
         self.level: FloatArray | None = None  # (K,) retire levels, once known
@@ -499,10 +509,16 @@ class _Search:
         values = _as_columns(self.point_values(mids), mids.shape[0], self.k, "point_values")
         values = np.where(np.isnan(values), -np.inf, values)
         best = np.argmax(values, axis=0)
-        top = values[best, np.arange(self.k)]
-        better = top > self.inc
-        self.inc = np.where(better, top, self.inc)
-        self.inc_point[better] = mids[best[better]]
+        self._offer(mids[best], values[best, np.arange(self.k)])
+        if self.polish is not None and (found := self.polish(mids, values)) is not None:
+            self._offer(*found)
+
+    def _offer(self, points: FloatArray, values: FloatArray) -> None:
+        """Raise the incumbents to ``values`` ``(K,)`` attained at ``points`` ``(K, d)``."""
+        values = np.where(np.isnan(values), -np.inf, values)
+        better = values > self.inc
+        self.inc = np.where(better, values, self.inc)
+        self.inc_point[better] = points[better]
 
 
 #: Stands for an infinite spread (a variable whose enclosures are unbounded goes first).
