@@ -130,6 +130,10 @@ POLYGON_WORK_BUDGET = 60_000_000
 POLISH_STARTS = 4
 POLISH_ITERATIONS = 25
 POLISH_GRID = 9
+#: Batches a search polishes at most: the first ones after its vertices start, which find
+#: what the workspace search missed (polishing every batch took the 111-parameter arm's
+#: allocation from 125 s to 600 s).
+POLISH_BATCHES = 4
 #: Threads that bound polygon vertices at most (one per CPU up to this; see
 #: :func:`proof_threads`).
 POLYGON_THREADS = 8
@@ -883,6 +887,7 @@ class _OutputProof:
                                     if stop_at_violation and t in limits else np.inf
                                     for t in self.targets])
         self.vertices = self.boxes = 0
+        self.polishes = 0  #: Batches polished so far (see :data:`POLISH_BATCHES`).
         #: The present search's rooms above the best values (per target). [output unit]
         self.rooms = np.zeros(len(self.targets))
 
@@ -1019,11 +1024,13 @@ class _OutputProof:
 
     def polish(self, points: NDArray, values: NDArray) -> tuple[NDArray, NDArray] | None:
         """Once the search bounds polygon vertices (a hard proof, whose level rises with its
-        incumbents and which may hold a violation the workspace search missed): a short
-        pattern search (:func:`tolalloc.workspace.maximise_on_box`) from the best
-        :data:`POLISH_STARTS` midpoints of each target; else None."""
-        if not self.vertices:
+        incumbents and which may hold a violation the workspace search missed), for its first
+        :data:`POLISH_BATCHES` batches: a short pattern search
+        (:func:`tolalloc.workspace.maximise_on_box`) from the best :data:`POLISH_STARTS`
+        midpoints of each target; else None."""
+        if not self.vertices or self.polishes >= POLISH_BATCHES:
             return None
+        self.polishes += 1
         count = min(POLISH_STARTS, points.shape[0])
         top = np.argpartition(-values, count - 1, axis=0)[:count] if count < points.shape[0] \
             else np.tile(np.arange(points.shape[0])[:, None], (1, values.shape[1]))
@@ -1152,7 +1159,7 @@ class _OutputProof:
                           start: Any, pruned: Any
                           ) -> tuple[list[CertifiedMaximum], list[tuple[NDArray, ...]]]:
         record: list[tuple[NDArray, NDArray, NDArray]] = []
-        self.vertices = self.boxes = 0  # each search has its own polygon budget
+        self.vertices = self.boxes = self.polishes = 0  # each search has its own budgets
         self.rooms = np.asarray(tolerances, dtype=float)
         dependencies = self.dependencies
         result = certified_maxima(
