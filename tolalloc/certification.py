@@ -606,7 +606,7 @@ def certify(
     stop_at_violation
         Stop a line's search once it has found a value beyond the line's limit (what an
         allocation needs to add that pose and allocate again): its bound is still proven,
-        but not converged, and the proof is not kept for reuse.
+        but may not be converged (and a proof that is not is never reused).
 
     Returns
     -------
