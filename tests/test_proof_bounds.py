@@ -623,10 +623,10 @@ def test_box_limit_gives_a_valid_but_unconverged_bound() -> None:
     assert result.gap > result.tolerance
 
 
-def test_a_search_told_where_to_stop_stops_there_with_a_proven_bound() -> None:
-    """``stop_above``: once a value above it is found the objective's search ends (what an
-    allocation needs from a proof that finds a violation); the bound still covers the
-    maximum (dense sampling), the search takes fewer boxes than the search to convergence."""
+def _planar_search_parts() -> tuple[Callable, Callable, Callable, np.ndarray, np.ndarray,
+                                      float]:
+    """The planar arm's first error row for :func:`certified_maxima`: its interval bounds,
+    its values as one column, the objective, the box and the sampled maximum."""
     fun, t = planar_arm()
     f_int = IntervalFunction(fun)
     lo, hi = PLANAR_BOX
@@ -638,6 +638,15 @@ def test_a_search_told_where_to_stop_stops_there_with_a_proven_bound() -> None:
 
     def values(x: np.ndarray) -> np.ndarray:
         return objective(x)[:, None]
+
+    return bound, values, objective, lo, hi, true_max
+
+
+def test_a_search_told_where_to_stop_stops_there_with_a_proven_bound() -> None:
+    """``stop_above``: once a value above it is found the objective's search ends (what an
+    allocation needs from a proof that finds a violation); the bound still covers the
+    maximum (dense sampling), the search takes fewer boxes than the search to convergence."""
+    bound, values, _, lo, hi, true_max = _planar_search_parts()
 
     full = certified_maxima(bound, values, lo, hi, relative_tolerance=1e-4, batch=8)[0]
     stopped = certified_maxima(bound, values, lo, hi, relative_tolerance=1e-4, batch=8,
@@ -654,17 +663,7 @@ def test_a_polished_point_raises_the_incumbent_and_retires_boxes_sooner() -> Non
     """``polish``: a better point found from a batch's midpoints (here a local search by
     scipy's Powell from the best midpoint) raises the incumbent with its own point, and a
     higher incumbent retires boxes sooner; the bound still covers the sampled maximum."""
-    fun, t = planar_arm()
-    f_int = IntervalFunction(fun)
-    lo, hi = PLANAR_BOX
-    objective = scalar_objective(fun, t, 0)
-    true_max, _ = reference_maximum(objective, lo, hi)
-
-    def bound(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        return scalar_worst_case_bounds(*f_int(a, b), t, [0])
-
-    def values(x: np.ndarray) -> np.ndarray:
-        return objective(x)[:, None]
+    bound, values, objective, lo, hi, true_max = _planar_search_parts()
 
     def polish(points: np.ndarray, found: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         start = points[int(np.argmax(found[:, 0]))]

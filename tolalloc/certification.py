@@ -260,7 +260,8 @@ class ProofCache:
     #: Proofs made (not reused) so far.
     proofs_made: int = 0
     #: The blocks (cover keys) whose proofs needed polygon vertices: hard, so that a proof of
-    #: one whose limit lies within the stopping rule's room aims at the limit at once.
+    #: one whose limit lies within the stopping rule's room aims at the limit at once, and
+    #: starts afresh rather than from the last proof's boxes (see :meth:`_OutputProof._search`).
     vertex_blocks: BoundedTable[CoverKey, bool] = field(
         default_factory=lambda: BoundedTable(MAX_COVERS))
 
@@ -433,8 +434,6 @@ class Cover:
     #: Boxes the last proof afresh of the block took: a warm start with more boxes to search
     #: again than this is not worth it.
     fresh_boxes: int = 0
-    #: Whether that proof needed polygon vertices (then the next proof starts afresh).
-    vertex_bounded: bool = False
 
     @property
     def nbytes(self) -> int:
@@ -444,8 +443,7 @@ class Cover:
     @classmethod
     def build(cls, enclosure: CachedEnclosure, local: Sequence[Sequence[int]],
               targets: Sequence[Target], weights: NDArray, lower: NDArray,
-              upper: NDArray, bounds: NDArray, *, fresh_boxes: int,
-              vertex_bounded: bool) -> Cover:
+              upper: NDArray, bounds: NDArray, *, fresh_boxes: int) -> Cover:
         box_lower, box_upper = enclosure.natural(lower, upper)
         magnitude = np.maximum(np.abs(box_lower), np.abs(box_upper))
         terms = np.empty((lower.shape[0], len(targets), weights.size))
@@ -455,7 +453,7 @@ class Cover:
             else:  # a column's length bounds its share of a vector or of a root sum square
                 terms[:, k] = np.sqrt(np.sum(magnitude[:, rows] ** 2, axis=1)) * (1 + 1e-12)
         terms = np.where(np.isnan(terms), np.inf, terms)
-        return cls(lower, upper, bounds, terms, weights.copy(), fresh_boxes, vertex_bounded)
+        return cls(lower, upper, bounds, terms, weights.copy(), fresh_boxes)
 
     def carried(self, weights: NDArray) -> NDArray:
         """Proven bounds ``(L, K)`` under other tolerances ``weights``."""
@@ -473,7 +471,7 @@ class Cover:
     def subset(self, keep: NDArray, bounds: NDArray, weights: NDArray) -> Cover:
         """The boxes ``keep`` with their bounds under ``weights``."""
         return Cover(self.lower[keep], self.upper[keep], bounds, self.terms[keep],
-                      weights.copy(), self.fresh_boxes, self.vertex_bounded)
+                      weights.copy(), self.fresh_boxes)
 
     def join(self, other: Cover) -> Cover:
         """Both covers' boxes (bounds under the same tolerances)."""
@@ -481,7 +479,7 @@ class Cover:
                       np.concatenate([self.upper, other.upper]),
                       np.concatenate([self.bounds, other.bounds]),
                       np.concatenate([self.terms, other.terms]), other.weights,
-                      other.fresh_boxes, self.vertex_bounded or other.vertex_bounded)
+                      other.fresh_boxes)
 
 
 
@@ -1140,7 +1138,8 @@ class _OutputProof:
             # Not after polygon vertices: their boxes, bounded again at lower levels, spend
             # more vertices than a search afresh (measured on the six-joint arm's proofs
             # towards its limit: the warm start ran out of its budget, afresh took 10 s).
-            if np.count_nonzero(~done) < stored.fresh_boxes and not stored.vertex_bounded:
+            if (np.count_nonzero(~done) < stored.fresh_boxes
+                    and self.cache.vertex_blocks.get(self.cover_key) is None):
                 kept = stored.subset(done, carried[done], self.weights)
                 start = (stored.lower[~done], stored.upper[~done])
                 pruned = np.max(carried[done], axis=0, initial=-np.inf)
@@ -1178,8 +1177,7 @@ class _OutputProof:
         new = Cover.build(self.enclosure, self.local, self.targets, self.weights,
                           *(np.concatenate([r[i] for r in record]) for i in range(3)),
                           fresh_boxes=result[0].boxes if fresh else
-                          stored.fresh_boxes if stored is not None else 0,
-                          vertex_bounded=self.vertices > 0)
+                          stored.fresh_boxes if stored is not None else 0)
         cover = new if kept is None else kept.join(new)
         if cover.nbytes <= MAX_COVER_BYTES:
             self.cache.covers.put(self.cover_key, cover)

@@ -202,6 +202,7 @@ def certified_maxima(
         state.pruned = np.maximum(state.pruned, np.asarray(pruned, dtype=np.float64))
     state.seed_incumbents(best_values, best_points)
     tolerance = _tolerance_rule(reference, relative_tolerance, absolute_tolerance, state.k)
+    stop = None if stop_above is None else np.asarray(stop_above, dtype=np.float64)
 
     import time
 
@@ -212,8 +213,8 @@ def certified_maxima(
         state.level = state.inc + tol
         # Discard, per objective, the boxes whose bound is within tolerance of the incumbent.
         done = state.ub <= (state.inc + tol)[None, :]
-        if stop_above is not None:
-            done |= (state.inc > np.asarray(stop_above, dtype=np.float64))[None, :]
+        if stop is not None:
+            done |= (state.inc > stop)[None, :]
         state.retire(state.alive & done)
         active = np.flatnonzero(np.any(state.alive, axis=0))
         if active.size == 0 or state.processed + 2 > max_boxes:

@@ -597,18 +597,18 @@ def point_parts(midpoint: NDArray, radius: NDArray, n_rows: int, rows3: NDArray,
     library = _library()
     if library is None:
         return None
-    lo = np.ascontiguousarray(midpoint, dtype=np.float64)
-    hi = np.ascontiguousarray(radius, dtype=np.float64)
+    mid = np.ascontiguousarray(midpoint, dtype=np.float64)
+    rad = np.ascontiguousarray(radius, dtype=np.float64)
     rows = np.ascontiguousarray(rows3, dtype=np.int64)
     cols = np.ascontiguousarray(columns, dtype=np.int64)
     tt = np.ascontiguousarray(t, dtype=np.float64)
-    n_box, n = lo.shape[0], cols.size
+    n_box, n = mid.shape[0], cols.size
     g = np.empty((n_box, 3, n))
     rad_term, err = np.empty(n_box), np.empty(n_box)
     flags = np.empty(n_box, dtype=np.int8)
-    library.tolalloc_point_prepare(n_box, lo.shape[1], n_rows, n, rows.ctypes.data,
-                                   cols.ctypes.data, tt.ctypes.data, lo.ctypes.data,
-                                   hi.ctypes.data, g.ctypes.data, rad_term.ctypes.data,
+    library.tolalloc_point_prepare(n_box, mid.shape[1], n_rows, n, rows.ctypes.data,
+                                   cols.ctypes.data, tt.ctypes.data, mid.ctypes.data,
+                                   rad.ctypes.data, g.ctypes.data, rad_term.ctypes.data,
                                    err.ctypes.data, flags.ctypes.data)
     return g, rad_term, err, (flags & 1) == 0, (flags & 2) != 0
 
